@@ -1,4 +1,4 @@
-"""Atomic file writes: results appear whole or not at all."""
+"""File I/O: atomic writes (results appear whole or not at all) and checked reads of user files."""
 
 from __future__ import annotations
 
@@ -45,3 +45,17 @@ def _file_mode(path: Path) -> int:
 def atomic_write_text(path, text: str) -> None:
     """Write UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`)."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_user_text(path, what: str, error: type, encoding: str = "utf-8") -> str:
+    """The text of a user's file, or ``error`` (an exception class) naming the file and what went wrong.
+
+    ``what`` names the kind of file in the message ("robot file", "measurement file").
+    """
+    path = Path(path)
+    try:
+        return path.read_text(encoding=encoding)
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a UTF-8 text file") from None

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, read_user_text
 from .rotations import matrix_from_quaternion, quaternion_from_matrix
 
 QUATERNION_NORM_TOL = 1e-6
@@ -173,12 +173,7 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
         On the first problem found, naming the file, row and column.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise MeasurementFileError(f"{path}: cannot read {kind} file: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise MeasurementFileError(f"{path}: not a UTF-8 text file") from None
+    text = read_user_text(path, f"{kind} file", MeasurementFileError, encoding="utf-8-sig")
     reader = csv.reader(io.StringIO(text))
     try:
         header = [h.strip() for h in next(reader)]

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, read_user_text
 from .robot import DHRobot
 
 
@@ -165,12 +165,7 @@ def load_robot(path) -> DHRobot:
         message names the file and the key.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotFileError(f"{path}: cannot read robot file: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise RobotFileError(f"{path}: not a UTF-8 text file") from None
+    text = read_user_text(path, "robot file", RobotFileError)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

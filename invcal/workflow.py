@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, read_user_text
 from .hopfield import Hopfield
 from .hybrid import Hybrid
 from .identification import PoseWeights
@@ -103,9 +103,7 @@ def load_compensator(path, method, identified_path, n):
     """Read a fitted compensator and check it belongs to ``method`` and the identified model."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text())
-    except OSError as exc:
-        raise WorkflowError(f"{path}: cannot read compensator file: {exc.strerror}") from None
+        doc = json.loads(read_user_text(path, "compensator file", WorkflowError))
     except json.JSONDecodeError as exc:
         raise WorkflowError(f"{path}: not a compensator file (invalid JSON: {exc.msg}, line {exc.lineno})") from None
     if not isinstance(doc, dict) or doc.get("format") != COMPENSATOR_FORMAT:
