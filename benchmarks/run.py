@@ -10,11 +10,19 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     Flange pose + geometric Jacobian of the Puma 560 at 10,000 random joint
     vectors: ``DHRobot.fk_jacobian`` against a Pinocchio per-point loop.
     ``max_residual_mm``: largest difference from Pinocchio (mm, mm/rad).
+    Also with numpy's ``cos``/``sin`` in place of :mod:`invcal.model.trig`'s
+    table (``invcal_numpy_trig``): the table stays only while it gains
+    ``TRIG_KEEP`` (1.3x) end to end.
+``rotations``
+    ``pose_error`` of 10,000 pose pairs a few mrad apart (``small``: the
+    calibration's case) and at any angle, with invcal's hand-written
+    rotation-vector extraction against ``scipy.spatial.transform.Rotation``;
+    the hand-written code stays only while it gains 1.3x.
 ``inverse``
     ``fk(q) = T`` for the Table 2 robot (a model all three tools can hold:
     plain D-H, no base or tool), from the nominal inverse kinematics, for
     poses drawn in the calibration area, to 1e-9 mm: the batched
-    Levenberg-Marquardt engine (``invcal.solvers.solve_pose``), the real-time
+    Levenberg-Marquardt engine (``invcal.compensate.solvers.solve_pose``), the real-time
     single-pose path in a loop, the CasADi + IPOPT per-point loop
     (``IpoptOptimisation``, ``tol`` 1e-10), and roboticstoolbox's C++
     ``ik_LM`` where it is installed (``tol`` 5e-25 on ``1/2 |e|²`` in m and
@@ -36,7 +44,7 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     measured pose; ``max_residual_mm``: largest position residual.
 ``single_point``
     Latency of one compensation, per method of Table 3, through
-    :class:`invcal.realtime.RealtimeCompensator`, the batched compensators
+    :class:`invcal.compensate.realtime.RealtimeCompensator`, the batched compensators
     called with one pose, and IPOPT; against the 25 ms cycle.
     ``max_residual_mm``: largest position error on the true robot over the
     test poses.
@@ -119,7 +127,7 @@ class Context:
     @property
     def cal(self):
         if self._cal is None:
-            from invcal import pipeline
+            from invcal.study import pipeline
 
             self._cal = pipeline.run(SEED, self.quick)
         return self._cal
@@ -130,7 +138,7 @@ class Context:
         Drawn within the span of the grid's samples (``within="grid"``), where the networks
         interpolate what they learnt rather than extrapolate it.
         """
-        from invcal.area import CalibrationArea
+        from invcal.measure.area import CalibrationArea
 
         area = CalibrationArea()
         rng = np.random.default_rng(seed)
@@ -146,11 +154,13 @@ def position_residual(T, T_reached):
 
 
 # --------------------------------------------------------------------------- tasks
+#: A hand-written engine stays only where it beats the library alternative by this much, end to end.
+TRIG_KEEP = 1.3
 def task_fk_jacobian(ctx):
     import pinocchio as pin
 
     from invcal import puma560
-    from invcal.pinocchio_model import MM_PER_M, pinocchio_model
+    from invcal.model.pinocchio_model import MM_PER_M, pinocchio_model
 
     N, repeats = ctx.size["fk_points"], ctx.size["repeats"]
     robot = puma560()
@@ -172,10 +182,63 @@ def task_fk_jacobian(ctx):
     T_pin[:, :3, 3] *= MM_PER_M
     J_pin[:, :3] *= MM_PER_M
     residual = max(np.abs(T - T_pin).max(), np.abs(J - J_pin).max())
+    # the same call with numpy's cos/sin instead of invcal.model.trig's table (kept only if it pays >= 1.3x)
+    from invcal.model import kinematics
+
+    table = kinematics.cos_sin
+    kinematics.cos_sin = lambda x: (np.cos(x), np.sin(x))
+    try:
+        robot.fk_jacobian(q[:10])
+        plain = median_us(lambda: robot.fk_jacobian(q), repeats, N)
+        T_np, J_np = robot.fk_jacobian(q)
+    finally:
+        kinematics.cos_sin = table
+    residual_np = max(np.abs(T_np - T_pin).max(), np.abs(J_np - J_pin).max())
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
-                target_met=ours <= 0.5),
+                target_met=ours <= 0.5,
+                note=f"table cos/sin {plain / ours:.2f}x numpy's end to end (kept if >= {TRIG_KEEP})"),
+            row("fk_jacobian", "invcal_numpy_trig", N, plain, residual_np, note="numpy.cos / numpy.sin"),
             row("fk_jacobian", "pinocchio_loop", N, theirs, 0.0, note=f"pinocchio {pin.__version__}")]
     return relate(rows, "pinocchio_loop")
+
+
+def task_rotations(ctx):
+    """``pose_error`` (the identification residual and every solver's step) with invcal's rotation
+    conversions against :class:`scipy.spatial.transform.Rotation`, on 10,000 pose pairs a few mrad apart
+    (the pose errors of a calibration) and on 10,000 pairs at any angle."""
+    from scipy.spatial.transform import Rotation
+
+    from invcal import pose_error
+    from invcal.model import pose, rotations
+
+    N, repeats = ctx.size["fk_points"], ctx.size["repeats"]
+    rng = np.random.default_rng(5)
+    rows = []
+    for case, scale in (("small", 3e-3), ("any", None)):
+        Ta = np.tile(np.eye(4), (N, 1, 1))
+        Ta[:, :3, :3] = Rotation.random(N, rng=rng).as_matrix()
+        Ta[:, :3, 3] = rng.uniform(-800, 800, (N, 3))
+        Td = Ta.copy()
+        if scale is None:
+            Td[:, :3, :3] = Rotation.random(N, rng=rng).as_matrix()
+        else:
+            Td[:, :3, :3] = rotations.matrix_from_rotvec(rng.normal(0, scale, (N, 3))) @ Ta[:, :3, :3]
+        ours = median_us(lambda: pose_error(Td, Ta), repeats, N)
+        e_ours = pose_error(Td, Ta)
+        hand = pose.rotvec_from_matrix
+        pose.rotvec_from_matrix = lambda R: Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-1])
+        try:
+            theirs = median_us(lambda: pose_error(Td, Ta), repeats, N)
+            e_scipy = pose_error(Td, Ta)
+        finally:
+            pose.rotvec_from_matrix = hand
+        diff = float(np.abs(e_ours[:, 3:] - e_scipy[:, 3:]).max())
+        rows += relate([row("rotations", f"invcal_pose_error_{case}", N, ours, 0.0,
+                            note=f"largest |rotvec - scipy's| {diff:.1e} rad; kept if >= {TRIG_KEEP}x scipy"),
+                        row("rotations", f"scipy_pose_error_{case}", N, theirs, 0.0,
+                            note=f"scipy {__import__('scipy').__version__} Rotation.from_matrix().as_rotvec()")],
+                       f"scipy_pose_error_{case}")
+    return rows
 
 
 def _rtb_robot(robot):
@@ -189,10 +252,10 @@ def _rtb_robot(robot):
 
 def task_inverse(ctx):
     from invcal import pose_error
-    from invcal.optimisation import IpoptOptimisation, KinematicCalibration
-    from invcal.puma560 import puma560_actual
-    from invcal.realtime import RealtimeCompensator
-    from invcal.solvers import solve_pose
+    from invcal.compensate.optimisation import IpoptOptimisation, KinematicCalibration
+    from invcal.compensate.realtime import RealtimeCompensator
+    from invcal.compensate.solvers import solve_pose
+    from invcal.model.puma560 import puma560_actual
 
     robot = puma560_actual()
     Nb, Nl, repeats = ctx.size["inverse_batched"], ctx.size["inverse_loop"], ctx.size["repeats"]
@@ -249,7 +312,7 @@ def task_hopfield(ctx):
     import cvxpy as cp
 
     from invcal import pose_error, puma560
-    from invcal.hopfield import _modes, hopfield_stable_state
+    from invcal.compensate.hopfield import _modes, hopfield_stable_state
 
     N, Nc, repeats = ctx.size["hopfield"], ctx.size["hopfield_cvxpy"], ctx.size["repeats"]
     T, q0 = ctx.area_poses(N, seed=2)
@@ -295,8 +358,8 @@ def task_hopfield(ctx):
 
 def task_pisigma(ctx):
     from invcal import puma560
-    from invcal.compensation import evaluate
-    from invcal.newton import NewtonRaphson
+    from invcal.compensate.newton import NewtonRaphson
+    from invcal.evaluate.accuracy import evaluate
 
     N, repeats = ctx.size["pisigma"], ctx.size["repeats"]
     cal = ctx.cal
@@ -319,7 +382,7 @@ def task_pisigma(ctx):
 
 def task_identification(ctx):
     from invcal import puma560
-    from invcal.identification import PAPER_WEIGHTS, identify
+    from invcal.identify.identification import PAPER_WEIGHTS, identify
 
     cal = ctx.cal
     meas = cal.data.measurements.subset(cal.data.subsets.identification)
@@ -339,10 +402,10 @@ def task_identification(ctx):
 
 
 def task_single_point(ctx):
-    from invcal import pipeline
-    from invcal.compensation import evaluate
-    from invcal.optimisation import IpoptOptimisation
-    from invcal.realtime import RealtimeCompensator
+    from invcal.compensate.optimisation import IpoptOptimisation
+    from invcal.compensate.realtime import RealtimeCompensator
+    from invcal.evaluate.accuracy import evaluate
+    from invcal.study import pipeline
 
     cal = ctx.cal
     K, repeats = ctx.size["single_points"], ctx.size["repeats"]
@@ -381,7 +444,7 @@ def task_reproduce(ctx):
                 target="<= 120 s", target_met=seconds <= 120.0, note=f"{seconds:.1f} s wall, fresh process")]
 
 
-TASKS = {"fk_jacobian": task_fk_jacobian, "inverse": task_inverse, "hopfield": task_hopfield,
+TASKS = {"fk_jacobian": task_fk_jacobian, "rotations": task_rotations, "inverse": task_inverse, "hopfield": task_hopfield,
          "pisigma": task_pisigma, "identification": task_identification, "single_point": task_single_point,
          "reproduce": task_reproduce}
 

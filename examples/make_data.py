@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from invcal.area import CalibrationArea
 from invcal.cli import main
 from invcal.fileio import atomic_write_text
-from invcal.rotations import quaternion_from_matrix
+from invcal.measure.area import CalibrationArea
+from invcal.model.rotations import quaternion_from_matrix
 
 HERE = Path(__file__).parent / "data"
 

@@ -1,10 +1,14 @@
-"""File I/O: atomic writes (results appear whole or not at all) and checked reads of user files."""
+"""File I/O: atomic writes (results appear whole or not at all), CSV text of rows, checked reads of user files."""
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
@@ -59,3 +63,23 @@ def read_user_text(path, what: str, error: type, encoding: str = "utf-8") -> str
         raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise error(f"{path}: not a UTF-8 text file") from None
+
+
+def _cell(v):
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, np.integer):
+        return str(int(v))
+    return v
+
+
+def rows_to_csv(rows) -> str:
+    """CSV text of dict rows (floats at full precision, so equal numbers give equal bytes)."""
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _cell(v) for k, v in row.items()})
+    return out.getvalue()

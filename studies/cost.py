@@ -3,8 +3,8 @@
     python studies/cost.py --out results
 """
 
-from invcal.studies import cost
-from invcal.studies.common import run_main
+from invcal.study import cost
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(cost, __doc__)

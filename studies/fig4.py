@@ -3,8 +3,8 @@
     python studies/fig4.py --out results [--seed 1996]
 """
 
-from invcal.studies import fig4
-from invcal.studies.common import run_main
+from invcal.study import fig4
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(fig4, __doc__)

@@ -3,8 +3,8 @@
     python studies/fig6.py --out results
 """
 
-from invcal.studies import fig6
-from invcal.studies.common import run_main
+from invcal.study import fig6
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(fig6, __doc__)

@@ -3,8 +3,8 @@
     python studies/fig7_9.py --out results
 """
 
-from invcal.studies import fig7_9
-from invcal.studies.common import run_main
+from invcal.study import fig7_9
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(fig7_9, __doc__)

@@ -3,8 +3,8 @@
     python studies/table2.py --out results [--seed 1996]
 """
 
-from invcal.studies import table2
-from invcal.studies.common import run_main
+from invcal.study import table2
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(table2, __doc__)

@@ -3,8 +3,8 @@
     python studies/table3.py --out results [--seed 1996]
 """
 
-from invcal.studies import table3
-from invcal.studies.common import run_main
+from invcal.study import table3
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(table3, __doc__)

@@ -3,8 +3,8 @@
     python studies/tracker.py --out results [--seed 1996] [--quick]
 """
 
-from invcal.studies import tracker
-from invcal.studies.common import run_main
+from invcal.study import tracker
+from invcal.study.common import run_main
 
 if __name__ == "__main__":
     run_main(tracker, __doc__)

@@ -4,25 +4,23 @@ import numpy as np
 import pytest
 
 from invcal import puma560, puma560_actual
-from invcal.compensation import CompensationResult, evaluate
-from invcal.datasets import simulate_dataset
-from invcal.identification import identify
-from invcal.newton import NewtonRaphson
-from invcal.optimisation import BatchedOptimisation, IpoptOptimisation, KinematicCalibration
-from invcal.simulation import SimulationConfig
-
-
-def singular_path(count=41):
-    """Figs. 7-9: q = (π/2, -π/2, π/4, π/4, θ5, 0), θ5 in [-π/4, π/4], θ5 = 0 included."""
-    t5 = np.linspace(-np.pi / 4, np.pi / 4, count)
-    q = np.tile([np.pi / 2, -np.pi / 2, np.pi / 4, np.pi / 4, 0.0, 0.0], (count, 1))
-    q[:, 4] = t5
-    return q
+from invcal.compensate.base import CompensationResult
+from invcal.compensate.newton import NewtonRaphson
+from invcal.compensate.optimisation import (
+    BatchedOptimisation,
+    IpoptOptimisation,
+    KinematicCalibration,
+)
+from invcal.evaluate.accuracy import evaluate
+from invcal.identify.identification import identify
+from invcal.measure.datasets import simulate_dataset
+from invcal.measure.paths import singular_path
+from invcal.measure.simulation import SimulationConfig
 
 
 def test_newton_raphson_flags_the_wrist_singularity():
     nominal, actual = puma560(), puma560_actual()
-    q0 = singular_path()
+    q0 = singular_path(41)
     res = NewtonRaphson(nominal, actual, iterations=1).compensate(nominal.fk(q0), q0)
     mid = np.flatnonzero(q0[:, 4] == 0.0)[0]
     assert res.status[mid] == "near_singular" and not res.success[mid]

@@ -1,6 +1,6 @@
 """The fast engines against their references (no timing here: benchmarks/run.py measures speed).
 
-* ``invcal.trig.cos_sin`` against long-double ``cos``/``sin``;
+* ``invcal.model.trig.cos_sin`` against long-double ``cos``/``sin``;
 * chunked kinematics against one sweep (bit for bit);
 * the batched Cholesky solve against least squares, with per-point failure;
 * the Hopfield stable state (Cholesky route) against the modal route;
@@ -18,14 +18,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from invcal import kinematics, pipeline, puma560
-from invcal.hopfield import _modes, hopfield_stable_state
-from invcal.linalg import spd_solve
-from invcal.newton import NewtonRaphson, condition_number_1
-from invcal.paths import singular_path
-from invcal.pisigma import PiSigma, wrap_angle
-from invcal.realtime import RealtimeCompensator
-from invcal.trig import LIMIT, cos_sin
+from invcal import puma560
+from invcal.compensate.hopfield import _modes, hopfield_stable_state
+from invcal.compensate.linalg import spd_solve
+from invcal.compensate.newton import NewtonRaphson, condition_number_1
+from invcal.compensate.pisigma import PiSigma, wrap_angle
+from invcal.compensate.realtime import RealtimeCompensator
+from invcal.measure.paths import singular_path
+from invcal.model import kinematics
+from invcal.model.trig import LIMIT, cos_sin
+from invcal.study import pipeline
 
 EPS = np.finfo(float).eps
 ROOT = Path(__file__).resolve().parents[1]
@@ -188,7 +190,8 @@ def test_benchmark_script_writes_its_table(tmp_path):
     assert done.returncode == 0, done.stderr
     frame = pd.read_csv(out)
     assert list(frame.columns[:5]) == ["task", "method", "points", "us_per_point", "max_residual_mm"]
-    assert set(frame.method) == {"invcal_batched", "pinocchio_loop", "invcal_stable_state", "invcal_modal",
+    assert set(frame.method) == {"invcal_batched", "invcal_numpy_trig", "pinocchio_loop", "invcal_stable_state",
+                                 "invcal_modal",
                                  "cvxpy_clarabel_loop"}
     # the engines agree with their references (values, not times)
     assert frame.set_index("method").max_residual_mm["invcal_batched"] < 1e-9

@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from invcal import puma560, puma560_actual
-from invcal.hopfield import Hopfield, hopfield_energy, hopfield_integrate, hopfield_settle, settling_time
+from invcal.compensate.hopfield import (
+    Hopfield,
+    hopfield_energy,
+    hopfield_integrate,
+    hopfield_settle,
+    settling_time,
+)
 
 # Weights in the units of a pose error: mm for position rows, and the
 # orientation rows weighted by L^2 = 500^2 (1 mrad ~ 0.5 mm).
@@ -103,7 +109,7 @@ def test_batched_and_edge_cases():
 
 
 def test_hopfield_compensator_iterations_reduce_the_model_error():
-    from invcal.area import CalibrationArea
+    from invcal.measure.area import CalibrationArea
 
     nominal, actual = puma560(), puma560_actual()
     area = CalibrationArea()
@@ -137,7 +143,7 @@ def test_settling_time_holds_for_unequal_rates():
 
 
 def test_hopfield_refuses_huge_corrections_near_the_singularity():
-    from invcal.paths import singular_path
+    from invcal.measure.paths import singular_path
 
     nominal, actual = puma560(), puma560_actual()
     q = singular_path(41)

@@ -6,12 +6,12 @@ import pytest
 
 from invcal import pose_error, puma560
 from invcal.cli import main
-from invcal.datasets import simulate_dataset
-from invcal.identifiability import analyse, identifiability
-from invcal.identification import PoseWeights, identify, identify_linear
-from invcal.rotations import matrix_from_rotvec
-from invcal.simulation import SimulationConfig
-from invcal.symbolic import pose_error as symbolic_pose_error
+from invcal.identify.identifiability import analyse, identifiability
+from invcal.identify.identification import PoseWeights, identify, identify_linear
+from invcal.measure.datasets import simulate_dataset
+from invcal.measure.simulation import SimulationConfig
+from invcal.model.rotations import matrix_from_rotvec
+from invcal.model.symbolic import pose_error as symbolic_pose_error
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +177,7 @@ def test_identify_command_failures_write_nothing(tmp_path, monkeypatch, capsys):
     assert main(["identify", "puma560", str(bad), "--out", str(out)]) == 2
     assert "duplicate" in capsys.readouterr().err and not out.exists()
 
-    import invcal.identification as identification
+    import invcal.identify.identification as identification
 
     real = identification.identify
     monkeypatch.setattr(identification, "identify", lambda *a, **k: real(*a, **k, max_iter=1))
@@ -188,7 +188,7 @@ def test_identify_command_failures_write_nothing(tmp_path, monkeypatch, capsys):
 def test_identify_command_on_another_robot(tmp_path):
     """Any robot file: a 6-joint arm with three parallel axes, measured noise-free."""
     from invcal import DHRobot
-    from invcal.measurements import Measurements, write_measurements
+    from invcal.measure.measurements import Measurements, write_measurements
 
     nominal = DHRobot(
         a=[0.0, 400.0, 350.0, 0.0, 0.0, 0.0], d=[300.0, 0.0, 0.0, 120.0, 100.0, 80.0],

@@ -7,8 +7,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from invcal import DHRobot, parameter_names, pose_error, puma560, puma560_actual
-from invcal.pinocchio_model import pinocchio_fk_jacobian, pinocchio_model
-from invcal.robot import perturbation
+from invcal.model.pinocchio_model import pinocchio_fk_jacobian, pinocchio_model
+from invcal.model.robot import perturbation
 
 # Two independent double-precision evaluations of a chain of ~1 m agree to a
 # few ulp of 1000 mm (~1e-13 mm); the required agreement is 1e-9 mm.

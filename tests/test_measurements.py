@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from invcal import puma560
-from invcal.measurements import MeasurementFileError, Measurements, read_measurements, write_measurements
+from invcal.measure.measurements import (
+    MeasurementFileError,
+    Measurements,
+    read_measurements,
+    write_measurements,
+)
 
 HEADER = "point_id,q1_rad,q2_rad,q3_rad,q4_rad,q5_rad,q6_rad,x_mm,y_mm,z_mm,qw,qx,qy,qz"
 
@@ -23,7 +28,7 @@ def write(tmp_path, text, name="m.csv"):
 
 
 def csv_text(meas):
-    from invcal.measurements import measurements_to_csv
+    from invcal.measure.measurements import measurements_to_csv
 
     return measurements_to_csv(meas)
 

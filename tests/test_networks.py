@@ -5,8 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from invcal.pisigma import PiSigma, network_output, product_except, units, weight_gradient
-from invcal.polynomial import PolynomialCompensator, monomials
+from invcal.compensate.pisigma import (
+    PiSigma,
+    network_output,
+    product_except,
+    units,
+    weight_gradient,
+)
+from invcal.compensate.polynomial import PolynomialCompensator, monomials
 
 
 def data(rng, P=144):
@@ -38,6 +44,11 @@ def test_weight_gradient_against_central_differences():
         E[idx] = h
         fd[idx] = (loss(W + E) - loss(W - E)) / (2 * h)
     assert np.abs(G - fd).max() <= 1e-6 * np.abs(fd).max()
+    # the single-unit rows the LMS training steps with are the same rows (same products, one unit at a time)
+    for k in range(W.shape[0]):
+        row, others = weight_gradient(W, Xa, t, unit=k)
+        np.testing.assert_allclose(row, G[k], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(others, product_except(units(W, Xa))[:, k], rtol=1e-14)
     # the leave-one-out products are exact, also with a zero unit
     H = units(W, Xa)
     H[0, 2] = 0.0
@@ -69,7 +80,7 @@ def test_save_and_load_round_trip(tmp_path):
     path = tmp_path / "net.json"
     net.save(path)
     text = path.read_text()
-    assert json.loads(text)["format"] == "invcal.pisigma/1"  # plain JSON, no pickle
+    assert json.loads(text)["format"] == "invcal.compensate.pisigma/1"  # plain JSON, no pickle
     back = PiSigma.load(path)
     np.testing.assert_array_equal(back.predict(q), net.predict(q))
     (tmp_path / "bad.json").write_text('{"format": "other"}')

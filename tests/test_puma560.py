@@ -6,7 +6,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from invcal import CONFIGS, puma560, puma560_actual, puma560_configuration, puma560_ik
-from invcal.puma560 import TABLE2_ERRORS
+from invcal.model.puma560 import TABLE2_ERRORS
 
 # IK then FK reproduces a pose to rounding: positions of ~1 m through a few
 # trigonometric evaluations lose ~1e-12 mm; 1e-8 mm leaves margin for the

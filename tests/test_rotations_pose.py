@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from invcal import orientation_error_deg, pose_error, position_error_mm
-from invcal.rotations import (
+from invcal.model.rotations import (
     matrix_from_quaternion,
     matrix_from_rotvec,
     quaternion_from_matrix,

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from invcal import DHRobot, pose_error, puma560, puma560_configuration
-from invcal.area import CalibrationArea, orientation_offset, paper_subsets
-from invcal.datasets import simulate_dataset
-from invcal.simulation import SimulatedRobot, SimulationConfig
+from invcal.measure.area import CalibrationArea, orientation_offset, paper_subsets
+from invcal.measure.datasets import simulate_dataset
+from invcal.measure.simulation import SimulatedRobot, SimulationConfig
 
 
 def test_gravity_torque_closed_form():
@@ -111,7 +111,7 @@ def test_dataset_is_deterministic_and_seeded():
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "invcal.cli", *args], cwd=cwd, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "invcal", *args], cwd=cwd, capture_output=True, text=True)
 
 
 def test_simulate_command_same_seed_same_bytes(tmp_path):

@@ -2,13 +2,12 @@
 
 import json
 
-import numpy as np
 import pandas as pd
 import pytest
 
-from invcal import pipeline
 from invcal.cli import main
-from invcal.reproduce import STUDIES
+from invcal.study import pipeline
+from invcal.study.reproduce import STUDIES
 
 SEED = 5
 
@@ -64,9 +63,9 @@ def test_other_tables_and_figure_data(results):
 def test_same_seed_same_bytes(results, tmp_path):
     """A second run, from scratch, reproduces every deterministic file byte for byte."""
     pipeline.run.cache_clear()
-    from invcal.reproduce import reproduce
-
     import io
+
+    from invcal.study.reproduce import reproduce
 
     reproduce(tmp_path, SEED, quick=True, stream=io.StringIO())
     timed = {"table2_timing.csv", "fig6_timing.csv", "fig6.png", "cost.csv", "REPORT.md"}  # wall times

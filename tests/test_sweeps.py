@@ -10,9 +10,9 @@ import time
 import pandas as pd
 import pytest
 
-from invcal.sweeps.definitions import SWEEPS
-from invcal.sweeps.engine import point_key, point_seed, run_sweep
-from invcal.sweeps.report import SUMMARIES, pareto_mask
+from invcal.sweep.definitions import SWEEPS
+from invcal.sweep.engine import point_key, point_seed, run_sweep
+from invcal.sweep.report import SUMMARIES, pareto_mask
 
 SEED = 3
 
@@ -52,7 +52,7 @@ def test_rerun_skips_finished_points(reference, tmp_path):
 
 
 def test_sigkill_and_resume_gives_the_same_table(tmp_path):
-    args = [sys.executable, "-m", "invcal.cli", "sweep", "workspace", "--quick", "--seed", str(SEED), "--workers",
+    args = [sys.executable, "-m", "invcal", "sweep", "workspace", "--quick", "--seed", str(SEED), "--workers",
             "1"]
     clean = tmp_path / "clean"
     assert subprocess.run(args + ["--out", str(clean)], capture_output=True).returncode == 0

@@ -13,13 +13,23 @@ import pytest
 
 from invcal import puma560
 from invcal.cli import main
-from invcal.datasets import simulate_dataset
-from invcal.identification import identify
-from invcal.measurements import MeasurementFileError, Measurements, read_measurements, write_measurements
-from invcal.registration import kabsch, register
-from invcal.robot import DHRobot
-from invcal.rotations import matrix_from_rotvec, quaternion_from_matrix
-from invcal.simulation import SimulatedRobot, SimulationConfig, random_rotvec, tracker_setup
+from invcal.identify.identification import identify
+from invcal.measure.datasets import simulate_dataset
+from invcal.measure.measurements import (
+    MeasurementFileError,
+    Measurements,
+    read_measurements,
+    write_measurements,
+)
+from invcal.measure.registration import kabsch, register
+from invcal.measure.simulation import (
+    SimulatedRobot,
+    SimulationConfig,
+    random_rotvec,
+    tracker_setup,
+)
+from invcal.model.robot import DHRobot
+from invcal.model.rotations import matrix_from_rotvec, quaternion_from_matrix
 
 
 def write_targets(path, T):
@@ -251,7 +261,7 @@ def test_commands_that_need_orientation_say_so(tracker_run, capsys):
 
 
 def test_tracker_study_reports_noise_level_and_spread(tmp_path):
-    from invcal.studies import tracker
+    from invcal.study import tracker
 
     files = tracker.compute(tmp_path, seed=5, quick=True)
     assert {f.name for f in files} == {"tracker_seeds.csv", "tracker_parameters.csv", "tracker.md", "tracker.json"}

@@ -7,9 +7,9 @@ import pytest
 
 from invcal import DHRobot, puma560
 from invcal.cli import build_parser, main
-from invcal.measurements import Measurements, write_measurements
-from invcal.rotations import quaternion_from_matrix
-from invcal.workflow import iso9283
+from invcal.evaluate.iso9283 import iso9283
+from invcal.measure.measurements import Measurements, write_measurements
+from invcal.model.rotations import quaternion_from_matrix
 
 
 def write_targets(path, T, q=None, ids=None):

@@ -1,0 +1,147 @@
+"""``invcal fit`` and ``invcal compensate``: corrected joint values for desired poses."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from .common import UsageError, is_builtin_puma, load_identified
+
+
+def _cmd_fit(args) -> int:
+    from ..compensate.workflow import fit_compensator, save_compensator
+    from ..measure.measurements import read_measurements
+    from ..model.builtin import resolve_robot
+
+    robot = resolve_robot(args.robot)
+    identified = load_identified(args.identified, robot)
+    meas = read_measurements(args.measurements, robot)
+    doc = fit_compensator(args.method, robot, identified, args.identified, meas, training=args.training,
+                          epochs=args.epochs, seed=args.seed, ridge=args.ridge)
+    save_compensator(doc, args.out)
+    print(f"fitted {args.method} on {doc['rows_used']} rows ({doc['rows_dropped']} without a converged target); "
+          f"wrote {args.out}")
+    return 0
+
+
+def _cmd_compensate(args) -> int:
+    from ..compensate.workflow import (
+        LEARNING,
+        compensate_targets,
+        compensated_rows,
+        compensator,
+        load_compensator,
+    )
+    from ..fileio import atomic_write_text, rows_to_csv
+    from ..measure.measurements import read_pose_table
+    from ..model.builtin import resolve_robot
+
+    robot = resolve_robot(args.robot)
+    identified = load_identified(args.identified, robot)
+    if args.method in LEARNING and args.compensator is None:
+        raise UsageError(f"--method {args.method} needs --compensator FILE (from invcal fit {args.method})")
+    if args.method not in LEARNING and args.compensator is not None:
+        raise UsageError(f"--compensator is for pisigma and hybrid, not {args.method}")
+    network = None
+    if args.compensator is not None:
+        network = load_compensator(args.compensator, args.method, args.identified, robot.n)
+    targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
+    from ..compensate.workflow import to_instrument
+
+    T_world = to_instrument(targets.T, args.frame, identified)  # the identified model's world: the instrument's
+    valid = None
+    if targets.q is None:
+        if not is_builtin_puma(robot):
+            raise UsageError(f"{targets.path}: column q1_rad: missing; nominal inverse kinematics is built in for "
+                             "the Puma 560 only, so give the controller's joint values q1_rad ... q{robot.n}_rad")
+        from ..model.puma560 import CONFIGS, puma560_ik
+
+        if args.config not in CONFIGS:
+            raise UsageError(f"--config {args.config!r}: one of {', '.join(CONFIGS)}")
+        # the controller's nominal IK of the flange: the targets are poses of the identified tool (the
+        # measured point or frame), in the robot base frame
+        T_base = np.linalg.inv(identified.base) @ T_world if identified.has_frames else T_world
+        T_flange = T_base @ np.linalg.inv(identified.tool) if identified.has_frames else T_base
+        q0, valid = puma560_ik(T_flange, config=args.config)
+    else:
+        q0 = targets.q
+    comp = compensator(args.method, robot, identified, network, balance=args.balance, lam=args.lam,
+                       iterations=args.iterations)
+    result = compensate_targets(comp, identified, T_world, np.nan_to_num(q0), targets.point_id, valid)
+    result.T_desired = targets.T  # written back as given, in their frame
+    if identified.tool_point:
+        # identified from positions of a point: the end frame's orientation about the last link is not known
+        result.predicted[:, 3:] = np.nan
+        print(f"invcal: note: {args.identified} has a tool point (identified from positions only): the targets' "
+              "positions are compensated; their orientations are met only up to the last link's rotation, which "
+              "positions of one point cannot identify (predicted_orientation_deg is left empty)", file=sys.stderr)
+    if valid is not None:
+        result.q[~valid] = np.nan
+        result.q_nominal[~valid] = np.nan
+    rows = compensated_rows(result)
+    atomic_write_text(args.out, rows_to_csv(rows))
+    counts = {k: int(v) for k, v in zip(*np.unique(result.status, return_counts=True))}
+    print(f"compensated {len(rows)} targets ({', '.join(f'{v} {k}' for k, v in counts.items())}); wrote {args.out}")
+    return 0
+
+
+def register(sub) -> None:
+    """Add this module's commands to the ``invcal`` subparsers."""
+    fit = sub.add_parser(
+        "fit",
+        help="fit a learning compensator (pisigma, hybrid) on measurements",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Compute the measurement-based optimisation correction of every measured row with the "
+        "identified model and train the pi-sigma networks on them (hybrid: on what the identified model's own "
+        "correction leaves). Saves JSON (format invcal.compensator/1), no pickle.",
+        epilog="example:\n  invcal fit hybrid --robot puma560 --identified id/identified.toml "
+        "--measurements m.csv --out hybrid.json",
+    )
+    fit.add_argument("method", choices=("pisigma", "hybrid"))
+    fit.add_argument("--robot", required=True, help="nominal robot file or built-in name")
+    fit.add_argument("--identified", required=True, metavar="IDENTIFIED.toml", help="from invcal identify")
+    fit.add_argument("--measurements", required=True, metavar="M.csv")
+    fit.add_argument("--out", required=True, metavar="FILE.json")
+    fit.add_argument("--training", choices=("lm", "lms"), default="lm",
+                     help="Levenberg-Marquardt (default) or the paper's LMS")
+    fit.add_argument("--epochs", type=int, default=None, help="LM iterations (200) or LMS epochs (5000)")
+    fit.add_argument("--seed", type=int, default=0, help="initial weights (default 0)")
+    fit.add_argument("--ridge", type=float, default=None,
+                     help="weight decay of the LM training (default 0.1 for pisigma, 0.3 for hybrid; keeps the "
+                     "network smooth between calibration poses, which a grid samples only twice per orientation angle)")
+    fit.set_defaults(func=_cmd_fit)
+
+    comp = sub.add_parser(
+        "compensate",
+        help="corrected joint values for desired poses",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Read desired poses of the tool (the identified [tool]: the measured point or frame; the "
+        "flange without one) as x_mm, y_mm, z_mm, qw, qx, qy, qz in the robot base frame (--frame base, the "
+        "identified [base] maps them into the instrument's) or in the instrument frame (--frame instrument), and "
+        "the controller's nominal joint values (q1_rad ...; for the built-in Puma 560 they may be left out and "
+        "come from its inverse kinematics in --config); write each row again with the corrected q1_rad ..., "
+        "dq1_rad ..., the residual the identified model predicts, and a status. A row that could not be "
+        "compensated keeps its nominal joint values and says why in its status.",
+        epilog="examples:\n  invcal compensate --robot puma560 --identified id/identified.toml --method "
+        "optimisation --targets targets.csv --out corrected.csv\n"
+        "  invcal compensate --robot puma560 --identified id/identified.toml --method kinematic --frame instrument "
+        "--targets tracker_targets.csv --out corrected.csv",
+    )
+    comp.add_argument("--robot", required=True)
+    comp.add_argument("--identified", required=True, metavar="IDENTIFIED.toml")
+    comp.add_argument("--method", required=True, choices=("newton", "optimisation", "hopfield", "pisigma",
+                                                          "hybrid", "kinematic"))
+    comp.add_argument("--compensator", metavar="FILE.json", help="from invcal fit (pisigma, hybrid)")
+    comp.add_argument("--targets", required=True, metavar="TARGETS.csv")
+    comp.add_argument("--out", required=True, metavar="CORRECTED.csv")
+    comp.add_argument("--config", default="RIGHT-ABOVE-UP", help="Puma 560 branch when targets have no joints")
+    comp.add_argument("--frame", choices=("base", "instrument"), default="base",
+                      help="frame of the targets: the robot base frame (default; the identified [base] maps it into "
+                           "the instrument's) or the instrument frame the measurements were taken in")
+    comp.add_argument("--balance", type=float, default=500.0, metavar="L",
+                      help="Q = diag(1,1,1,L^2,L^2,L^2), L in mm/rad (default 500)")
+    comp.add_argument("--lambda", dest="lam", type=float, default=0.0, help="Hopfield regularisation Λ (default 0)")
+    comp.add_argument("--iterations", type=int, default=None, help="Newton-Raphson (2) / Hopfield (1) iterations")
+    comp.set_defaults(func=_cmd_compensate)

@@ -1,0 +1,82 @@
+"""``invcal evaluate``: accuracy of poses measured after compensation (ISO 9283)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from .common import UsageError, load_identified
+
+
+def _cmd_evaluate(args) -> int:
+    from ..compensate.workflow import to_instrument
+    from ..evaluate.iso9283 import evaluate_measurements
+    from ..fileio import atomic_write_text, rows_to_csv
+    from ..measure.measurements import read_measurements, read_pose_table
+    from ..model.builtin import resolve_robot
+
+    robot = resolve_robot(args.robot)
+    targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
+    meas = read_measurements(args.measurements, robot)
+    if args.frame == "base" and args.identified is None:
+        raise UsageError("--frame base (the default) needs --identified IDENTIFIED.toml: its [base] maps the targets "
+                         "into the instrument frame the measurements are in; or give --frame instrument")
+    identified = load_identified(args.identified, robot) if args.identified else None
+    rows, poses = evaluate_measurements(targets, meas, to_instrument(targets.T, args.frame, identified))
+    pos = np.array([r["position_error_mm"] for r in rows])
+    repeated = [p for p in poses if p["measurements"] > 1]
+    lines = [f"# Evaluation of `{args.measurements}` against `{args.targets}`", "",
+             f"{len(rows)} measurements of {len(poses)} poses; targets in the {args.frame} frame"
+             + (f" (mapped into the instrument frame by the [base] of `{args.identified}`)"
+                if args.frame == "base" and identified is not None and identified.has_frames else "") + ".", "",
+             "| | mean | SD | max |", "|---|---|---|---|",
+             f"| position error (mm) | {pos.mean():.4f} | {pos.std(ddof=1) if pos.size > 1 else 0:.4f} | {pos.max():.4f} |"]
+    if meas.orientation:
+        ori = np.array([r["orientation_error_deg"] for r in rows])
+        lines.append(f"| orientation error (deg) | {ori.mean():.4f} | {ori.std(ddof=1) if ori.size > 1 else 0:.4f} | "
+                     f"{ori.max():.4f} |")
+    else:
+        lines.append("| orientation error (deg) | not measured (position-only file) | | |")
+    lines.append("")
+    if repeated:
+        ap = np.array([p["AP_mm"] for p in repeated])
+        rp = np.array([p["RP_mm"] for p in repeated])
+        lines += [f"ISO 9283 over the {len(repeated)} poses measured more than once: pose accuracy AP mean "
+                  f"{ap.mean():.4f} mm (max {ap.max():.4f}), pose repeatability RP mean {rp.mean():.4f} mm "
+                  f"(max {rp.max():.4f}).", ""]
+    else:
+        lines += ["No pose was measured more than once: ISO 9283 repeatability (RP) needs repeated poses.", ""]
+    text = "\n".join(lines)
+    if args.out:
+        out = Path(args.out)
+        atomic_write_text(out / "evaluation.csv", rows_to_csv(rows))
+        atomic_write_text(out / "iso9283.csv", rows_to_csv(poses))
+        atomic_write_text(out / "evaluation.md", text)
+    print(text)
+    return 0
+
+
+def register(sub) -> None:
+    """Add this module's commands to the ``invcal`` subparsers."""
+    ev = sub.add_parser(
+        "evaluate",
+        help="accuracy of poses measured after compensation, ISO 9283 AP and RP",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Compare measured poses with their targets (matched by point_id): position and orientation "
+        "errors, and ISO 9283 pose accuracy (AP) and repeatability (RP) of poses measured more than once. "
+        "Position-only measurements give the position figures only.",
+        epilog="examples:\n  invcal evaluate --robot puma560 --identified id/identified.toml --targets targets.csv "
+        "--measurements after.csv --out eval/\n"
+        "  invcal evaluate --robot puma560 --frame instrument --targets targets.csv --measurements after.csv",
+    )
+    ev.add_argument("--robot", required=True)
+    ev.add_argument("--targets", required=True, metavar="TARGETS.csv", help="desired poses with point_id")
+    ev.add_argument("--measurements", required=True, metavar="VALIDATION.csv", help="measured after compensation")
+    ev.add_argument("--out", metavar="DIR", help="also write evaluation.csv, iso9283.csv, evaluation.md here")
+    ev.add_argument("--identified", metavar="IDENTIFIED.toml", help="from invcal identify: its [base] maps "
+                    "base-frame targets into the instrument frame (needed with --frame base)")
+    ev.add_argument("--frame", choices=("base", "instrument"), default="base",
+                    help="frame of the targets: robot base (default, needs --identified) or instrument")
+    ev.set_defaults(func=_cmd_evaluate)

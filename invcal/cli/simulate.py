@@ -1,0 +1,162 @@
+"""``invcal simulate``: measurements of the simulated Puma 560 (CMM or laser tracker)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from .common import UsageError
+
+
+def _cmd_simulate(args) -> int:
+    from ..measure.area import CalibrationArea
+    from ..measure.datasets import parse_points, simulate_dataset
+    from ..measure.measurements import write_measurements
+    from ..measure.simulation import SimulationConfig
+    from ..provenance import run_record, write_json
+
+    try:
+        parse_points(args.points)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if not args.scale > 0:
+        raise UsageError(f"--scale must be positive, got {args.scale}")
+    if args.repeat < 1:
+        raise UsageError(f"--repeat must be at least 1, got {args.repeat}")
+    config = SimulationConfig()
+    if args.instrument == "tracker":
+        from ..measure.simulation import tracker_setup
+
+        # where the tracker stands and where the reflector sits: their own stream of the set-up seed
+        setup_seed = args.seed if args.setup_seed is None else args.setup_seed
+        config = tracker_setup(np.random.default_rng(np.random.SeedSequence([setup_seed, 7])), config)
+    if args.geometric_only:
+        config = config.geometric_only()
+    area = CalibrationArea(scale=args.scale)
+    out = Path(args.out)
+    sidecar = out.with_suffix(".json")
+    settings = {"points": args.points, "scale": args.scale, "area": area.to_dict(), "simulation": config.to_dict(),
+                "repeat": args.repeat, "instrument": args.instrument, "setup_seed": args.setup_seed}
+    if args.joints is not None:
+        meas, dropped = _simulate_joints(args, config)
+        settings.update(points=None, joints_file=str(args.joints))
+    else:
+        try:
+            data = simulate_dataset(args.seed, config, area, args.points)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        meas, dropped = data.measurements, data.dropped
+        if args.repeat > 1:
+            meas = _repeat(data.robot, meas.q, meas.point_id, args.repeat, args.seed)
+    write_measurements(out, meas)
+    write_json(sidecar, run_record("invcal simulate", args.seed, settings, rows=len(meas),
+                                   dropped_unreachable=dropped, robot="puma560"))
+    print(f"wrote {out} ({len(meas)} measurements, {dropped} unreachable dropped) and {sidecar}")
+    return 0
+
+
+def _repeat(robot, q, point_id, repeat, seed):
+    """Each commanded pose moved to and measured ``repeat`` times (ISO 9283 style)."""
+    from ..measure.measurements import Measurements
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 9283]))
+    qq = np.repeat(q, repeat, axis=0)
+    ids = tuple(pid for pid in point_id for _ in range(repeat))
+    return Measurements(qq, robot.measure(qq, rng), ids, "simulation", robot.orientation)
+
+
+def _simulate_joints(args, config):
+    """Measurements of the simulated Puma 560 at the joint values of a CSV (e.g. invcal compensate's output)."""
+    from ..measure.measurements import MeasurementFileError, Measurements
+    from ..measure.simulation import SimulatedRobot
+    from ..model.puma560 import puma560
+
+    robot = puma560()
+    q, ids = _read_joint_columns(args.joints, robot)
+    sim = SimulatedRobot(config, robot)
+    ok = np.all(np.isfinite(q), axis=1)
+    if not ok.any():
+        raise MeasurementFileError(f"{args.joints}: no row has joint values")
+    q, ids = q[ok], tuple(i for i, k in zip(ids, ok) if k)
+    if args.repeat > 1:
+        return _repeat(sim, q, ids, args.repeat, args.seed), int((~ok).sum())
+    rng = np.random.default_rng(args.seed)
+    return Measurements(q, sim.measure(q, rng), ids, "simulation", sim.orientation), int((~ok).sum())
+
+
+def _read_joint_columns(path, robot):
+    """``q1_rad ... qn_rad`` and ``point_id`` of a CSV; empty or NaN joint values mark rows to skip."""
+    import csv
+
+    from ..measure.measurements import MeasurementFileError
+
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.DictReader(fh)
+            cols = [f"q{j}_rad" for j in range(1, robot.n + 1)]
+            missing = [c for c in cols if c not in (reader.fieldnames or [])]
+            if missing:
+                raise MeasurementFileError(f"{path}, column {missing[0]}: missing column")
+            q, ids = [], []
+            for r, row in enumerate(reader, start=1):
+                values = []
+                for c in cols:
+                    text = (row[c] or "").strip()
+                    try:
+                        values.append(float(text) if text else np.nan)
+                    except ValueError:
+                        raise MeasurementFileError(f"{path}, row {r} (line {r + 1}), column {c}: not a number: "
+                                                   f"{text!r}") from None
+                q.append(values)
+                ids.append((row.get("point_id") or str(r)).strip())
+    except OSError as exc:
+        raise MeasurementFileError(f"{path}: cannot read joint file: {exc.strerror}") from None
+    if not q:
+        raise MeasurementFileError(f"{path}: no data rows")
+    q = np.array(q)
+    finite = np.isfinite(q)
+    outside = np.argwhere(finite & ((q < robot.lower) | (q > robot.upper)))
+    if outside.size:
+        r, j = outside[0]
+        raise MeasurementFileError(f"{path}, row {r + 1} (line {r + 2}), column q{j + 1}_rad: joint value "
+                                   f"{np.degrees(q[r, j]):.6g} deg is outside the limits")
+    return q, tuple(ids)
+
+
+def register(sub) -> None:
+    """Add this module's commands to the ``invcal`` subparsers."""
+    simulate = sub.add_parser(
+        "simulate",
+        help="simulate CMM or laser-tracker measurements of the Puma 560 in the paper's calibration area",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate the paper's measurement campaign on the simulated true Puma 560 "
+        "(Table 2 geometry, gravity compliance, transmission error, repeatability, CMM or tracker noise). "
+        "Writes a measurement CSV and, beside it, a JSON file with the seed and every setting.",
+        epilog="examples:\n  invcal simulate --out measurements.csv --seed 1\n"
+        "  invcal simulate --out tracker.csv --instrument tracker --seed 1\n"
+        "  invcal simulate --out random.csv --points random:500 --scale 2\n"
+        "  invcal simulate --out after.csv --joints corrected.csv --repeat 5 --seed 2",
+    )
+    simulate.add_argument("--out", required=True, metavar="FILE.csv", help="measurement file to write")
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    simulate.add_argument("--points", default="grid", metavar="grid|random:N",
+                          help="the 3x4x3x2x2x2 grid (default) or N random poses in the area")
+    simulate.add_argument("--scale", type=float, default=1.0, help="scale of the calibration area (default 1)")
+    simulate.add_argument("--geometric-only", action="store_true",
+                          help="true robot with Table 2 errors only: no compliance, transmission error or noise")
+    simulate.add_argument("--joints", metavar="FILE.csv",
+                          help="measure at the joint values q1_rad ... of this file (e.g. invcal compensate's "
+                          "output) instead of the calibration area")
+    simulate.add_argument("--repeat", type=int, default=1,
+                          help="move to and measure every pose this many times (ISO 9283 repeatability)")
+    simulate.add_argument("--instrument", choices=("cmm", "tracker"), default="cmm",
+                          help="cmm: full poses of a cube on the flange in the robot base frame (the paper's); "
+                               "tracker: positions only of a reflector 50-150 mm off the flange, in the frame of a "
+                               "tracker standing 2-4 m away at a random orientation (10 um + 6 um/m noise); the JSON "
+                               "beside the file records the true set-up")
+    simulate.add_argument("--setup-seed", type=int, default=None,
+                          help="tracker only: seed of the set-up (where the tracker stands, where the reflector "
+                               "sits; default --seed); give the calibration's to measure again in the same set-up")
+    simulate.set_defaults(func=_cmd_simulate)

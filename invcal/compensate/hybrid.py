@@ -1,0 +1,60 @@
+"""Beyond the paper: a model-based correction plus a network for what the model leaves.
+
+The identified model (here with base and tool frames) gives a correction by
+itself (its inverse kinematics, or a Hopfield iteration); a pi-sigma network
+is trained only on the difference between the measurement-based optimisation
+targets and that model-based correction. The model carries the geometric
+errors, which make most of the correction and whose shape (the ``1/sin q5``
+coupling of the wrist, for one) is hard to learn from 144 poses; the network
+learns the non-geometric remainder (gravity sag, transmission error), a far
+smaller and smoother function.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import CompensationResult, Compensator, check_inputs
+from .pisigma import PiSigma
+
+
+class Hybrid(Compensator):
+    """Model-based correction + pi-sigma network on the residual.
+
+    Parameters
+    ----------
+    model_compensator : Compensator
+        E.g. :class:`invcal.compensate.optimisation.KinematicCalibration` on the
+        identified model, or :class:`invcal.compensate.hopfield.Hopfield`.
+    network : PiSigma, optional
+        Untrained network (default ``PiSigma(hidden=2, training="lm", epochs=200, ridge=0.3)``: the
+        residual is small and smooth, and few units with weight decay keep the network so between the
+        calibration poses; see :data:`invcal.compensate.defaults.HYBRID_HIDDEN`).
+
+    Attributes
+    ----------
+    network_ : PiSigma
+        The trained network.
+    """
+
+    name = "hybrid"
+
+    def __init__(self, model_compensator, network=None):
+        self.model_compensator = model_compensator
+        self.network = network
+
+    def fit(self, T_desired, q0, dq_targets) -> "Hybrid":
+        """Train the network on ``dq_targets - model correction`` at the training poses."""
+        base = self.model_compensator.compensate(T_desired, q0)
+        if not base.success.all():
+            raise ValueError(f"the model-based correction failed at training poses: {base.counts()}")
+        net = self.network if self.network is not None else PiSigma(hidden=2, training="lm", epochs=200, ridge=0.3)
+        self.network_ = net.fit(q0, np.asarray(dq_targets) - base.dq)
+        return self
+
+    def compensate(self, T_desired, q0) -> CompensationResult:
+        T_desired, q0 = check_inputs(T_desired, q0, self.network_.input_mean_.size)
+        base = self.model_compensator.compensate(T_desired, q0)
+        dq = base.dq + self.network_.predict(q0)
+        status = np.where(base.success, "ok", base.status)
+        return CompensationResult.build(self.name, q0, dq, status, base.iterations)

@@ -1,0 +1,145 @@
+"""Closed-form rigid registration of a robot model onto measurements (Kabsch / Horn).
+
+An instrument measures a point (a laser tracker's reflector) or a frame (a
+CMM's cube) on the tool, in its own coordinates::
+
+    m_l = B (F_l x)            point:  x the reflector in flange coordinates
+    M_l = B F_l X              frame:  X the measured frame in flange coordinates
+
+with ``F_l`` the model's flange pose at the commanded joints ``q_l`` and
+``B`` the robot base frame in instrument coordinates, both unknown before
+identification, ``B`` arbitrary (a tracker stands anywhere). Identification
+linearises around a start, so it needs ``B`` and ``x`` (or ``X``) close to
+the truth first. :func:`register` finds them without any starting guess:
+
+1. with the current tool point ``x`` (start: the flange origin), the model's
+   points ``F_l x`` and the measured ``m_l`` are two point clouds related by
+   ``B``: Kabsch's SVD solution (Horn's quaternion method gives the same) is
+   the least-squares ``B``;
+2. with that ``B``, ``B^-1 m_l - p_l = R_l x`` is linear in ``x``: least squares;
+3. repeat until the tool point stops moving (each step lowers the same sum
+   of squares; a few tens of iterations reach 1e-9 mm).
+
+For measured frames the tool's rotation is then the chordal mean of
+``(R_B R_l)^T R_M_l`` (an SVD too). What is left are the robot's own errors,
+which identification then removes together with small corrections of ``B``
+and the tool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def kabsch(P, Q, weights=None):
+    """The rotation and translation that map points ``P`` onto ``Q`` best in least squares.
+
+    Parameters
+    ----------
+    P, Q : array_like, shape (M, 3)
+        Corresponding points (mm), ``M >= 3`` not on one line.
+    weights : array_like, shape (M,), optional
+
+    Returns
+    -------
+    R : ndarray, shape (3, 3)
+        A proper rotation (det +1, never a reflection).
+    t : ndarray, shape (3,)
+        ``Q ≈ P @ R.T + t``.
+    """
+    P, Q = np.asarray(P, dtype=float), np.asarray(Q, dtype=float)
+    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 3:
+        raise ValueError(f"need two (M, 3) point sets with M >= 3, got {P.shape} and {Q.shape}")
+    w = np.ones(P.shape[0]) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    cp, cq = w @ P, w @ Q
+    # the cross-covariance's singular values say whether the rotation is determined (scipy only warns)
+    s = np.linalg.svd(((P - cp) * w[:, None]).T @ (Q - cq), compute_uv=False)
+    if s[1] <= 1e-12 * max(s[0], 1e-300):
+        raise ValueError("the points are (nearly) on one line: the rotation about it is undetermined")
+    rotation, _ = Rotation.align_vectors(Q - cq, P - cp, weights=w)  # Kabsch / Markley, never a reflection
+    R = rotation.as_matrix()
+    return R, cq - R @ cp
+
+
+def nearest_rotation(A):
+    """The rotation matrix closest to ``A`` (3, 3) in the Frobenius norm (chordal mean of a sum)."""
+    U, _, Vt = np.linalg.svd(np.asarray(A, dtype=float))
+    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    return U @ np.diag([1.0, 1.0, d]) @ Vt
+
+
+@dataclass(frozen=True)
+class Registration:
+    """Outcome of :func:`register`.
+
+    Attributes
+    ----------
+    base : ndarray, shape (4, 4)
+        Robot base frame in instrument coordinates (mm).
+    tool : ndarray, shape (4, 4)
+        Measured point (rotation identity) or frame in flange coordinates (mm).
+    rms_mm : float
+        RMS distance between the measured and the registered model's points.
+    iterations : int
+    converged : bool
+        The tool point moved less than ``tol_mm`` in the last iteration.
+    """
+
+    base: np.ndarray
+    tool: np.ndarray
+    rms_mm: float
+    iterations: int
+    converged: bool
+
+
+def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, max_iter=200) -> Registration:
+    """Base frame and tool point (and tool rotation) that put ``model`` best onto measurements.
+
+    Parameters
+    ----------
+    model : DHRobot
+        Its own base and tool frames are ignored: the flange poses ``F_l``
+        are those of the bare chain.
+    q : array_like, shape (M, n)
+        Commanded joint values (rad).
+    positions : array_like, shape (M, 3)
+        Measured points in instrument coordinates (mm).
+    rotations : array_like, shape (M, 3, 3), optional
+        Measured orientations: also register the tool's rotation.
+    tool_guess : array_like, shape (3,), optional
+        Starting tool point (mm, flange coordinates); default the flange origin.
+
+    Returns
+    -------
+    Registration
+    """
+    bare = model.with_frames(np.eye(4), np.eye(4))
+    F = bare.fk(np.asarray(q, dtype=float))
+    Rl, pl = F[:, :3, :3], F[:, :3, 3]
+    m = np.asarray(positions, dtype=float)
+    x = np.zeros(3) if tool_guess is None else np.asarray(tool_guess, dtype=float).copy()
+    converged = False
+    for it in range(1, max_iter + 1):
+        RB, tB = kabsch(np.einsum("lij,j->li", Rl, x) + pl, m)
+        local = (m - tB) @ RB - pl  # B^-1 m_l - p_l = R_l x
+        x_new = np.linalg.lstsq(Rl.reshape(-1, 3), local.reshape(-1), rcond=None)[0]
+        step = np.linalg.norm(x_new - x)
+        x = x_new
+        if step < tol_mm:
+            converged = True
+            break
+    RB, tB = kabsch(np.einsum("lij,j->li", Rl, x) + pl, m)
+    base = np.eye(4)
+    base[:3, :3], base[:3, 3] = RB, tB
+    tool = np.eye(4)
+    tool[:3, 3] = x
+    if rotations is not None:
+        Rm = np.asarray(rotations, dtype=float)
+        tool[:3, :3] = nearest_rotation(np.einsum("lji,jk,lkm->im", Rl, RB.T, Rm))  # Σ (R_B R_l)^T R_M
+    predicted = np.einsum("ij,lj->li", RB, np.einsum("lij,j->li", Rl, x) + pl) + tB
+    rms = float(np.sqrt(np.mean(np.sum((predicted - m) ** 2, axis=1))))
+    return Registration(base, tool, rms, it, converged)

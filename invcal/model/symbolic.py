@@ -1,0 +1,179 @@
+"""The D-H chain as CasADi expressions, for the optimisers.
+
+Same convention and parameter layout as the numpy engine
+(:mod:`invcal.model.kinematics`, :mod:`invcal.model.parameters`)::
+
+    A_i = Rz(q_i + θoffset_i) Tz(d_i) Tx(a_i) Rx(α_i) [Ry(β_i)]
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .parameters import N_COLUMNS
+
+
+def link_transform(theta, d, a, alpha):
+    """Symbolic ``Rz(θ) Tz(d) Tx(a) Rx(α)`` (4 x 4, mm)."""
+    ct, st = ca.cos(theta), ca.sin(theta)
+    cal, sal = ca.cos(alpha), ca.sin(alpha)
+    return ca.vertcat(
+        ca.horzcat(ct, -st * cal, st * sal, a * ct),
+        ca.horzcat(st, ct * cal, -ct * sal, a * st),
+        ca.horzcat(0, sal, cal, d),
+        ca.horzcat(0, 0, 0, 1),
+    )
+
+
+def rot_y(beta):
+    """Symbolic ``Ry(β)`` (4 x 4)."""
+    cb, sb = ca.cos(beta), ca.sin(beta)
+    return ca.vertcat(
+        ca.horzcat(cb, 0, sb, 0),
+        ca.horzcat(0, 1, 0, 0),
+        ca.horzcat(-sb, 0, cb, 0),
+        ca.horzcat(0, 0, 0, 1),
+    )
+
+
+def dh_chain(q, table):
+    """Flange pose of a chain.
+
+    Parameters
+    ----------
+    q : casadi SX/MX, (n, 1)
+        Joint values (rad).
+    table : sequence of (a, d, alpha, theta_offset, beta) per link
+        Numbers or CasADi expressions (mm, rad); ``beta`` is ``None`` on
+        plain D-H links.
+
+    Returns
+    -------
+    casadi SX/MX, 4 x 4
+    """
+    T = None
+    for i, (a, d, alpha, off, beta) in enumerate(table):
+        A = link_transform(q[i] + off, d, a, alpha)
+        if beta is not None:
+            A = ca.mtimes(A, rot_y(beta))
+        T = A if T is None else ca.mtimes(T, A)
+    return T
+
+
+def _sinc_terms(t2):
+    """``(sin θ / θ, (1 - cos θ) / θ²)`` as smooth functions of ``θ²`` (series below 1e-4)."""
+    small = t2 < 1e-4
+    tc = ca.sqrt(ca.fmax(t2, 1e-4))
+    a = ca.if_else(small, 1 - t2 / 6 + t2**2 / 120, ca.sin(tc) / tc)
+    b = ca.if_else(small, 0.5 - t2 / 24 + t2**2 / 720, (1 - ca.cos(tc)) / tc**2)
+    return a, b
+
+
+def rotation_from_rotvec(r):
+    """Symbolic rotation matrix of a rotation vector ``r`` (3 x 1), smooth at ``r = 0`` (Rodrigues)."""
+    K = ca.vertcat(ca.horzcat(0, -r[2], r[1]), ca.horzcat(r[2], 0, -r[0]), ca.horzcat(-r[1], r[0], 0))
+    a, b = _sinc_terms(ca.dot(r, r))
+    return ca.DM.eye(3) + a * K + b * ca.mtimes(K, K)
+
+
+def perturbation(delta):
+    """Symbolic ``P(δ)`` (4 x 4): translation ``δ[0:3]`` (mm), rotation vector ``δ[3:6]`` (rad)."""
+    return ca.vertcat(ca.horzcat(rotation_from_rotvec(delta[3:6]), delta[0:3]), ca.horzcat(0, 0, 0, 1))
+
+
+def dh_function(robot, name="fk", frames=False):
+    """CasADi ``Function`` ``name(q, dk) -> T`` of a :class:`~invcal.DHRobot`.
+
+    ``dk`` are errors (layout of :mod:`invcal.model.parameters`) added to the
+    robot's parameters: ``4 n`` D-H errors, or with ``frames`` ``4 n + 12``
+    D-H, base and tool errors. ``T`` is the 4 x 4 end frame
+    ``B A_1 ... A_n X`` in world coordinates (mm), as :meth:`~invcal.DHRobot.fk`.
+    """
+    n = robot.n
+    n_dh = N_COLUMNS * n
+    q = ca.SX.sym("q", n)
+    dk = ca.SX.sym("dk", n_dh + (12 if frames else 0))
+    table = []
+    for i in range(n):
+        c = N_COLUMNS * i
+        hayati = bool(robot.hayati[i])
+        table.append(
+            (
+                robot.a[i] + dk[c],
+                robot.d[i] if hayati else robot.d[i] + dk[c + 1],
+                robot.alpha[i] + dk[c + 2],
+                robot.theta_offset[i] + dk[c + 3],
+                robot.beta[i] + dk[c + 1] if hayati else None,
+            )
+        )
+    T = dh_chain(q, table)
+    base, tool = ca.DM(robot.base), ca.DM(robot.tool)
+    if frames:
+        base = ca.mtimes(base, perturbation(dk[n_dh : n_dh + 6]))
+        tool = ca.mtimes(tool, perturbation(dk[n_dh + 6 : n_dh + 12]))
+    if frames or robot.has_frames:
+        T = ca.mtimes(ca.mtimes(base, T), tool)
+    return ca.Function(name, [q, dk], [T], ["q", "dk"], ["T"])
+
+
+def _theta_over_sin(u):
+    """``θ / sin θ`` as a smooth function of ``u = 1 - cos θ`` (θ in [0, π)).
+
+    Below ``u = 1e-2`` (θ < 8.1°) the Taylor series to ``u^4`` is used, whose
+    truncation error there is below 1e-12 relative; above it the closed form,
+    evaluated at a clamped argument so that neither branch ever produces a NaN
+    (CasADi evaluates both branches of ``if_else`` and their derivatives).
+    """
+    series = 1 + u / 3 + 2 * u**2 / 15 + 2 * u**3 / 35 + 8 * u**4 / 315
+    uc = ca.fmin(ca.fmax(u, 1e-2), 2.0 - 1e-9)
+    closed = ca.acos(1 - uc) / ca.sqrt(uc * (2 - uc))
+    return ca.if_else(u < 1e-2, series, closed)
+
+
+def pose_error(T_desired, T_actual):
+    """Symbolic pose error, the definition of :func:`invcal.pose_error`.
+
+    ``(p_desired - p_actual, rotvec(R_desired R_actual^T))`` as a 6 x 1
+    expression (mm, rad); smooth in both arguments for rotation angles
+    below π, including at zero error.
+    """
+    Rd, Ra = T_desired[:3, :3], T_actual[:3, :3]
+    Re = ca.mtimes(Rd, Ra.T)
+    s = 0.5 * ca.vertcat(Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1])  # sin θ · axis
+    u = 1 - (Re[0, 0] + Re[1, 1] + Re[2, 2] - 1) / 2  # 1 - cos θ
+    return ca.vertcat(T_desired[:3, 3] - T_actual[:3, 3], _theta_over_sin(u) * s)
+
+
+def chain_frames(q, robot):
+    """Symbolic frames of a :class:`~invcal.DHRobot` at joint values ``q`` (no error parameters).
+
+    Returns
+    -------
+    frames : list of casadi SX, 4 x 4
+        ``B, B A_1, ..., B A_1 ... A_n`` in world coordinates (mm): frame
+        ``i - 1`` carries the axis ``z_{i-1}`` and a point ``o_{i-1}`` of joint ``i``.
+    end : casadi SX, 4 x 4
+        The end frame ``B A_1 ... A_n X``, as :meth:`~invcal.DHRobot.fk`.
+    """
+    T = ca.DM(robot.base) if robot.has_frames else ca.DM.eye(4)
+    frames = [T]
+    for i in range(robot.n):
+        A = link_transform(q[i] + robot.theta_offset[i], robot.d[i], robot.a[i], robot.alpha[i])
+        if robot.hayati[i]:
+            A = ca.mtimes(A, rot_y(robot.beta[i]))
+        T = ca.mtimes(T, A)
+        frames.append(T)
+    end = ca.mtimes(T, ca.DM(robot.tool)) if robot.has_frames else T
+    return frames, end
+
+
+def geometric_jacobian(q, robot):
+    """Symbolic geometric Jacobian ``(6, n)`` of the end point and the end frame, as :meth:`~invcal.DHRobot.fk_jacobian`.
+
+    Column ``i`` is ``(z_{i-1} × (p - o_{i-1}), z_{i-1})`` in world
+    coordinates (mm/rad, rad/rad).
+    """
+    frames, end = chain_frames(q, robot)
+    p = end[:3, 3]
+    columns = [ca.vertcat(ca.cross(F[:3, 2], p - F[:3, 3]), F[:3, 2]) for F in frames[:-1]]
+    return ca.horzcat(*columns), end

@@ -1,7 +1,0 @@
-"""Parameter sweeps: the paper's fixed choices (Q = I, Λ = 0, a local area) made measurable.
-
-:mod:`invcal.sweeps.engine` runs a sweep's points on a process pool or a
-Dask cluster, each point cached under the hash of its configuration;
-:mod:`invcal.sweeps.definitions` defines the ``weights``, ``workspace`` and
-``noise`` sweeps.
-"""
