@@ -434,7 +434,7 @@ def task_single_point(ctx):
 
 def task_reproduce(ctx):
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "invcal.cli", "reproduce", "--out", out] + (["--quick"] if ctx.quick else [])
+        cmd = [sys.executable, "-m", "invcal", "reproduce", "--out", out] + (["--quick"] if ctx.quick else [])
         t0 = time.perf_counter()
         done = subprocess.run(cmd, capture_output=True, text=True)
         seconds = time.perf_counter() - t0

@@ -32,3 +32,11 @@ def run_record(kind: str, seed, config: dict, **extra) -> dict:
     record = {"kind": kind, "seed": seed, "config": config, "versions": versions()}
     record.update(extra)
     return record
+
+
+def package_version() -> str:
+    """invcal's installed version (``invcal --version``, sweep cache keys)."""
+    try:
+        return metadata.version("invcal")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
+        return "unknown"

@@ -13,6 +13,8 @@ import os
 import sys
 
 from . import compensate, evaluate, identify, robot, simulate, study
+from ..provenance import package_version
+from ..errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_STATUSES, InputError
 from .common import UsageError
 
 #: The commands in the order of the work: model, measure, identify, compensate, evaluate, export; studies.
@@ -20,34 +22,49 @@ REGISTER = (robot.register, simulate.register, identify.register, compensate.reg
             robot.register_export, study.register)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``invcal COMMAND: error: ... (invcal COMMAND --help)``, exit 2."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="invcal",
         description="Inverse robot calibration (Zhong, Lewis & N-Nagy 1996) and beyond.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example:\n  invcal reproduce",
+        epilog="commands in the order of the work: robot, simulate, identify, fit, compensate, evaluate, "
+        "export-urdf; studies: reproduce, sweep.\n\nexit statuses:\n"
+        + "\n".join(f"  {code:<4} {text}" for code, text in EXIT_STATUSES.items())
+        + "\n\nexample:\n  invcal reproduce",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"invcal {package_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for register in REGISTER:
         register(sub)
     return parser
 
 
 def main(argv=None) -> int:
-    from ..compensate.workflow import WorkflowError
-    from ..measure.measurements import MeasurementFileError
-    from ..model.robotfile import RobotFileError
-
+    """Run one command; returns its exit status (see :mod:`invcal.errors`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, RobotFileError, MeasurementFileError, WorkflowError) as exc:
-        print(f"invcal: error: {exc}", file=sys.stderr)
-        return 2
+    except InputError as exc:
+        print(f"invcal: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"invcal: interrupted; {getattr(args, 'interrupted_note', 'nothing written')}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # output piped into e.g. `head`: not an error
         sys.stdout = open(os.devnull, "w")
-        return 0
+        return EXIT_OK
+
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split("\n"))
 
 
 __all__ = ["UsageError", "build_parser", "main"]

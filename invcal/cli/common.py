@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 
-class UsageError(Exception):
+
+class UsageError(InputError):
     """Bad input from the user: reported in one line, exit status 2."""
 
 
@@ -25,3 +27,58 @@ def is_builtin_puma(robot) -> bool:
     ref = puma560()
     return (robot.n == 6 and np.array_equal(robot.parameter_table, ref.parameter_table)
             and not robot.hayati.any() and not robot.has_frames)
+
+
+def check_output_file(path, option="--out") -> "Path":
+    """Refuse, before any work, an output file that exists or whose folder cannot be written.
+
+    The folder may not exist yet (it is made when the file is written), but
+    its nearest existing ancestor must be a writable directory.
+    """
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    if path.exists() or path.is_symlink():
+        what = "a directory" if path.is_dir() else "a file"
+        raise UsageError(f"{option} {path}: {what} of that name exists; give a new name or remove it")
+    _check_writable_parent(path, option)
+    if str(path).endswith(os.sep):
+        raise UsageError(f"{option} {path}: names a directory; give a file name")
+    return path
+
+
+def check_output_dir(path, option="--out", may_exist=True) -> "Path":
+    """Refuse, before any work, an output directory that is a file or cannot be written.
+
+    ``may_exist``: an existing directory is accepted (its files of the same
+    names are replaced whole, atomically).
+    """
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: is a file, not a directory")
+    if path.is_dir():
+        if not may_exist:
+            raise UsageError(f"{option} {path}: exists; give a new directory or remove it")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise UsageError(f"{option} {path}: directory is not writable")
+        return path
+    _check_writable_parent(path, option)
+    return path
+
+
+def _check_writable_parent(path, option):
+    import os
+
+    parent = path.parent
+    while not parent.exists():
+        if parent == parent.parent:
+            break
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{option} {path}: {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {path}: directory {parent} is not writable")

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..fileio import atomic_write_text, read_user_text
 from ..identify.identification import PoseWeights
 from ..model.pose import pose_error
@@ -36,7 +37,7 @@ LEARNING = ("pisigma", "hybrid")
 COMPENSATOR_FORMAT = "invcal.compensator/1"
 
 
-class WorkflowError(ValueError):
+class WorkflowError(InputError):
     """Inputs that do not fit together; the message names the file."""
 
 

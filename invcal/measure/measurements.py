@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..fileio import atomic_write_text, read_user_text
 from ..model.rotations import matrix_from_quaternion, quaternion_from_matrix
 
@@ -44,7 +45,7 @@ POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")
 QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 
 
-class MeasurementFileError(ValueError):
+class MeasurementFileError(InputError):
     """A measurement file that cannot be used; the message names file, row and column."""
 
 

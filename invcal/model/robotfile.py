@@ -39,11 +39,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..fileio import atomic_write_text, read_user_text
 from .robot import DHRobot
 
 
-class RobotFileError(ValueError):
+class RobotFileError(InputError):
     """A robot file that cannot be read; the message names the file and the key."""
 
 
