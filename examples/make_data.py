@@ -1,4 +1,4 @@
-"""Regenerate the example data (deterministic): python examples/make_data.py
+"""Regenerate the example data (deterministic): .venv/bin/python examples/make_data.py
 
 * ``data/measurements.csv``: the paper's 288 calibration poses, measured once
   on the simulated Puma 560 (``invcal simulate --seed 7``);
@@ -20,7 +20,10 @@ from invcal.model.rotations import quaternion_from_matrix
 HERE = Path(__file__).parent / "data"
 
 if __name__ == "__main__":
-    main(["simulate", "--out", str(HERE / "measurements.csv"), "--seed", "7"])
+    for name in ("measurements.csv", "measurements.json"):  # simulate writes only new files
+        (HERE / name).unlink(missing_ok=True)
+    if main(["simulate", "--out", str(HERE / "measurements.csv"), "--seed", "7"]) != 0:
+        raise SystemExit(1)
     area = CalibrationArea()
     T = area.poses_from_offsets(area.random_offsets(np.random.default_rng(8), 24, within="grid"))
     quat = quaternion_from_matrix(T[:, :3, :3])

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def walkthrough_commands():
     text = (ROOT / "examples" / "README.md").read_text()
     block = text.split("```bash", 1)[1].split("```", 1)[0]
-    return [line for line in block.splitlines() if line.startswith("invcal ")]
+    return [line for line in block.splitlines() if line.startswith(".venv/bin/invcal ")]
 
 
 def test_walkthrough_runs(tmp_path, monkeypatch):

@@ -58,7 +58,7 @@ def test_degrees_and_defaults(tmp_path):
         (("alpha_deg = -90.0", "alpha_deg = -90.0\nalpha_rad = 1.0"), "joint 1: give either 'alpha_deg' or 'alpha_rad'"),
         (("alpha_rad = 0.0", ""), "joint 2: missing key 'alpha_deg'"),
         (("d_mm = 12.5", ""), "joint 2: missing key 'd_mm'"),
-        (("a_mm = 250", "a_m = 0.25"), "joint 2: unknown key 'a_m' (lengths are in mm"),
+        (("a_mm = 250", "a_m = 0.25"), "joint 2: unknown key 'a_m'; did you mean 'a_mm'? (lengths are in mm"),
         (("a_mm = 250", 'a_mm = "250"'), "joint 2: key 'a_mm': expected a number"),
         (("a_mm = 250", "a_mm = true"), "joint 2: key 'a_mm': expected a number"),
         (("a_mm = 250", "a_mm = nan"), "joint 2: key 'a_mm': value must be finite"),

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -75,6 +76,48 @@ def test_sigkill_and_resume_gives_the_same_table(tmp_path):
         p = points / name
         assert p.stat().st_mtime_ns == mtime and p.read_bytes() == data
     assert (killed / "sweep_workspace.csv").read_bytes() == (clean / "sweep_workspace.csv").read_bytes()
+
+
+def test_sigint_says_what_is_cached_and_a_rerun_resumes(tmp_path):
+    args = [sys.executable, "-m", "invcal", "sweep", "workspace", "--quick", "--seed", str(SEED), "--workers",
+            "1", "--out", str(tmp_path)]
+    points = tmp_path / "sweep_workspace_points"
+    total = len(SWEEPS["workspace"].points(True))
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and (not points.exists() or len(list(points.glob("*.json"))) < 1):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the sweep and its workers (one process group)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("invcal: interrupted; ") and "points cached" in last and "rerun to resume" in last
+    assert "Traceback" not in err
+    cached = len(list(points.glob("*.json")))
+    assert 1 <= cached < total and f"{cached} of {total} points cached" in last
+    assert not (tmp_path / "sweep_workspace.csv").exists()
+    again = subprocess.run(args, capture_output=True, text=True)
+    assert again.returncode == 0 and f"({cached} cached, {total - cached} computed)" in again.stdout
+
+
+def test_the_cache_key_follows_the_code(tmp_path):
+    """A changed source file of the computation gives other keys, so no old point is reused."""
+    import shutil
+
+    import invcal
+    from invcal.sweep import engine
+
+    fingerprint = engine.code_fingerprint.__wrapped__  # uncached: the files change under it
+    root = tmp_path / "invcal"
+    shutil.copytree(Path(invcal.__file__).parent, root)
+    before = fingerprint(root)
+    assert before == engine.code_fingerprint()  # a copy of the package: the same code, the same keys
+    (root / "cli" / "study.py").write_text("# the command line is not the computation\n")
+    assert fingerprint(root) == before
+    newton = root / "compensate" / "newton.py"
+    newton.write_text(newton.read_text() + "\n# edit\n")
+    assert fingerprint(root) != before
 
 
 def test_keys_and_seeds():

@@ -240,7 +240,7 @@ def test_tracker_command_line_end_to_end(tracker_run, tmp_path, capsys):
                  "--joints", str(tmp_path / "base_q.csv"), "--repeat", "3", "--seed", "9"]) == 0
     capsys.readouterr()
     assert main(["evaluate", "--robot", "puma560", "--identified", ident, "--targets", str(tmp_path / "base.csv"),
-                 "--measurements", str(tmp_path / "after.csv"), "--out", str(tmp_path / "ev")]) == 0
+                 "--measurements", str(tmp_path / "after.csv"), "--out", str(tmp_path / "ev"), "--frame", "base"]) == 0
     text = capsys.readouterr().out
     assert "not measured (position-only file)" in text
     errors = pd.read_csv(tmp_path / "ev" / "evaluation.csv")

@@ -89,14 +89,14 @@ def test_puma_every_method(puma_run, method, tmp_path):
     out = tmp_path / "corrected.csv"
     # no joint columns in the targets: the Puma's nominal IK gives them
     assert main(["compensate", "--robot", "puma560", "--identified", ident, "--method", method, "--targets",
-                 str(d / "targets.csv"), "--out", str(out)] + extra) == 0
+                 str(d / "targets.csv"), "--out", str(out), "--frame", "instrument"] + extra) == 0
     df = pd.read_csv(out)
     assert len(df) == 24 and df.status.isin(["ok", "converged"]).all()
     after = tmp_path / "after.csv"
     assert main(["simulate", "--out", str(after), "--joints", str(out), "--repeat", "3", "--seed", "5"]) == 0
     ev = tmp_path / "eval"
     assert main(["evaluate", "--robot", "puma560", "--identified", ident, "--targets", str(d / "targets.csv"),
-                 "--measurements", str(after), "--out", str(ev)]) == 0
+                 "--measurements", str(after), "--out", str(ev), "--frame", "instrument"]) == 0
     errors = pd.read_csv(ev / "evaluation.csv")
     iso = pd.read_csv(ev / "iso9283.csv")
     assert len(errors) == 72 and len(iso) == 24 and (iso.measurements == 3).all()
@@ -154,13 +154,17 @@ def test_rejections(puma_run, tmp_path, capsys):
         (["compensate", "--robot", "puma560", "--identified", ident, "--method", "pisigma", "--targets",
           str(d / "targets.csv"), "--out", str(out)], ("--compensator",)),
         (["compensate", "--robot", "puma560", "--identified", ident, "--method", "kinematic", "--targets",
-          str(bad_m), "--out", str(out)], (str(bad_m), "column qz")),
+          str(bad_m), "--out", str(out), "--frame", "instrument"], (str(bad_m), "column qz")),
         (["compensate", "--robot", "puma560", "--identified", ident, "--method", "kinematic", "--targets",
-          str(d / "targets.csv"), "--out", str(out), "--config", "UP-UP"], ("--config",)),
+          str(d / "targets.csv"), "--out", str(out), "--config", "UP-UP", "--frame", "base"], ("--config",)),
+        (["compensate", "--robot", "puma560", "--identified", ident, "--method", "kinematic", "--targets",
+          str(d / "targets.csv"), "--out", str(out)], ("identified [base]", "--frame instrument", "--frame base")),
         (["evaluate", "--robot", "puma560", "--identified", ident, "--targets", str(d / "targets.csv"),
-          "--measurements", str(d / "m.csv")], ("m.csv", "column point_id", "is not a point_id")),
-        (["evaluate", "--robot", "puma560", "--targets", str(d / "targets.csv"), "--measurements", str(d / "m.csv")],
-         ("--frame base", "--identified")),
+          "--measurements", str(d / "m.csv"), "--frame", "base"], ("m.csv", "column point_id", "is not a point_id")),
+        (["evaluate", "--robot", "puma560", "--identified", ident, "--targets", str(d / "targets.csv"),
+          "--measurements", str(d / "m.csv")], ("identified [base]", "--frame instrument")),
+        (["evaluate", "--robot", "puma560", "--targets", str(d / "targets.csv"), "--measurements", str(d / "m.csv"),
+          "--frame", "base"], ("--frame base", "--identified")),
         (["export-urdf", str(bad_m), str(tmp_path / "x.urdf")], (str(bad_m), "not valid TOML")),
         (["simulate", "--out", str(out), "--joints", str(bad_m), "--repeat", "0"], ("--repeat",)),
     ]
@@ -176,11 +180,13 @@ def test_rejections(puma_run, tmp_path, capsys):
     other = tmp_path / "other.toml"
     other.write_text(open(ident).read().replace("puma560_identified", "other"))
     assert main(["compensate", "--robot", "puma560", "--identified", str(other), "--method", "pisigma",
-                 "--compensator", str(comp), "--targets", str(d / "targets.csv"), "--out", str(out)]) == 2
+                 "--compensator", str(comp), "--targets", str(d / "targets.csv"), "--out", str(out),
+                 "--frame", "base"]) == 2
     one_line_error(capsys, "p.json", "identified_sha256", "another identified model")
     comp.write_text("{not json")
     assert main(["compensate", "--robot", "puma560", "--identified", ident, "--method", "pisigma",
-                 "--compensator", str(comp), "--targets", str(d / "targets.csv"), "--out", str(out)]) == 2
+                 "--compensator", str(comp), "--targets", str(d / "targets.csv"), "--out", str(out),
+                 "--frame", "base"]) == 2
     one_line_error(capsys, "p.json", "invalid JSON")
     # targets without joint values, for a robot with no built-in inverse kinematics
     three_parallel_axes().save(tmp_path / "r.toml")

@@ -12,9 +12,9 @@ import argparse
 import os
 import sys
 
-from . import compensate, evaluate, identify, robot, simulate, study
-from ..provenance import package_version
 from ..errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_STATUSES, InputError
+from ..provenance import package_version
+from . import compensate, evaluate, identify, robot, simulate, study
 from .common import UsageError
 
 #: The commands in the order of the work: model, measure, identify, compensate, evaluate, export; studies.
@@ -49,14 +49,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Run one command; returns its exit status (see :mod:`invcal.errors`)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error already printed in one line
+        return int(exc.code or 0)
     try:
         return args.func(args)
     except InputError as exc:
         print(f"invcal: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print(f"invcal: interrupted; {getattr(args, 'interrupted_note', 'nothing written')}", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"invcal: interrupted; {str(exc) or 'nothing written'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # output piped into e.g. `head`: not an error
         sys.stdout = open(os.devnull, "w")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..errors import InputError
@@ -29,14 +31,13 @@ def is_builtin_puma(robot) -> bool:
             and not robot.hayati.any() and not robot.has_frames)
 
 
-def check_output_file(path, option="--out") -> "Path":
+def check_output_file(path, option="--out") -> Path:
     """Refuse, before any work, an output file that exists or whose folder cannot be written.
 
     The folder may not exist yet (it is made when the file is written), but
     its nearest existing ancestor must be a writable directory.
     """
     import os
-    from pathlib import Path
 
     path = Path(path)
     if path.exists() or path.is_symlink():
@@ -48,14 +49,13 @@ def check_output_file(path, option="--out") -> "Path":
     return path
 
 
-def check_output_dir(path, option="--out", may_exist=True) -> "Path":
+def check_output_dir(path, option="--out", may_exist=True) -> Path:
     """Refuse, before any work, an output directory that is a file or cannot be written.
 
     ``may_exist``: an existing directory is accepted (its files of the same
     names are replaced whole, atomically).
     """
     import os
-    from pathlib import Path
 
     path = Path(path)
     if path.exists() and not path.is_dir():
@@ -82,3 +82,36 @@ def _check_writable_parent(path, option):
         raise UsageError(f"{option} {path}: {parent} is a file, not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {path}: directory {parent} is not writable")
+
+
+#: What ``--frame`` means, for the help of compensate and evaluate.
+FRAME_HELP = ("frame of the targets: 'instrument' = the frame the measurements were taken in (a CMM's or "
+              "tracker's coordinates; with a CMM set up in robot coordinates, that frame); 'base' = the robot "
+              "base frame of the identified model, the frame in which the nominal first joint is exact (the "
+              "identified [base] maps it into the instrument's). Required when the identified model has a "
+              "[base]; without one the two frames are the same")
+
+
+def require_frame(frame, identified, identified_path):
+    """The targets' frame: refused when it is ambiguous (an identified [base] and no ``--frame``).
+
+    Without an identified base frame the robot base frame and the instrument
+    frame coincide, so ``instrument`` is the only meaning and the default.
+    """
+    if frame is not None:
+        return frame
+    if identified is not None and identified.has_frames:
+        raise UsageError(f"{identified_path} has an identified [base], so say which frame the targets are in: "
+                         "--frame instrument (the measurements' frame) or --frame base (the robot base frame, "
+                         "where the nominal first joint is exact; [base] maps it into the instrument's)")
+    return "instrument"
+
+
+def refuse_duplicate_ids(targets):
+    """Targets must be told apart by ``point_id`` (evaluate matches measurements to them by it)."""
+    seen = {}
+    for k, pid in enumerate(targets.point_id):
+        if pid and pid in seen:
+            raise UsageError(f"{targets.path}, row {k + 1} (line {k + 2}), column point_id: {pid!r} repeats row "
+                             f"{seen[pid] + 1}; every target needs its own point_id")
+        seen.setdefault(pid, k)

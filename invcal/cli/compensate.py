@@ -7,7 +7,28 @@ import sys
 
 import numpy as np
 
-from .common import UsageError, is_builtin_puma, load_identified
+from ..compensate.base import STATUS_MEANINGS
+from ..errors import EXIT_INPUT, EXIT_OK, EXIT_PARTIAL
+from .common import (
+    FRAME_HELP,
+    UsageError,
+    check_output_file,
+    is_builtin_puma,
+    load_identified,
+    refuse_duplicate_ids,
+    require_frame,
+)
+
+#: ``--method`` of compensate, each with what it does.
+METHOD_HELP = {
+    "kinematic": "the identified model's own inverse (kinematic calibration)",
+    "optimisation": "per-point optimisation on the identified model (batched Levenberg-Marquardt)",
+    "newton": "Newton-Raphson iterations with the nominal Jacobian",
+    "hopfield": "the Hopfield network (regularised least squares) with the nominal Jacobian",
+    "pisigma": "the fitted pi-sigma network (needs --compensator)",
+    "hybrid": "kinematic calibration plus the fitted network's remainder (needs --compensator)",
+}
+METHOD_CHOICES = tuple(METHOD_HELP)
 
 
 def _cmd_fit(args) -> int:
@@ -15,6 +36,7 @@ def _cmd_fit(args) -> int:
     from ..measure.measurements import read_measurements
     from ..model.builtin import resolve_robot
 
+    check_output_file(args.out)
     robot = resolve_robot(args.robot)
     identified = load_identified(args.identified, robot)
     meas = read_measurements(args.measurements, robot)
@@ -23,39 +45,46 @@ def _cmd_fit(args) -> int:
     save_compensator(doc, args.out)
     print(f"fitted {args.method} on {doc['rows_used']} rows ({doc['rows_dropped']} without a converged target); "
           f"wrote {args.out}")
-    return 0
+    return EXIT_OK
 
 
 def _cmd_compensate(args) -> int:
+    from ..compensate.base import SUCCESS_STATUSES
     from ..compensate.workflow import (
         LEARNING,
         compensate_targets,
         compensated_rows,
         compensator,
         load_compensator,
+        to_instrument,
     )
     from ..fileio import atomic_write_text, rows_to_csv
     from ..measure.measurements import read_pose_table
     from ..model.builtin import resolve_robot
 
-    robot = resolve_robot(args.robot)
-    identified = load_identified(args.identified, robot)
+    check_output_file(args.out)
     if args.method in LEARNING and args.compensator is None:
         raise UsageError(f"--method {args.method} needs --compensator FILE (from invcal fit {args.method})")
     if args.method not in LEARNING and args.compensator is not None:
         raise UsageError(f"--compensator is for pisigma and hybrid, not {args.method}")
+    if args.iterations is not None and args.iterations < 1:
+        raise UsageError(f"--iterations must be at least 1, got {args.iterations}")
+    if not args.balance >= 0 or not np.isfinite(args.balance):
+        raise UsageError(f"--balance must be a finite number >= 0, got {args.balance}")
+    robot = resolve_robot(args.robot)
+    identified = load_identified(args.identified, robot)
+    frame = require_frame(args.frame, identified, args.identified)
     network = None
     if args.compensator is not None:
         network = load_compensator(args.compensator, args.method, args.identified, robot.n)
     targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
-    from ..compensate.workflow import to_instrument
-
-    T_world = to_instrument(targets.T, args.frame, identified)  # the identified model's world: the instrument's
+    refuse_duplicate_ids(targets)
+    T_world = to_instrument(targets.T, frame, identified)  # the identified model's world: the instrument's
     valid = None
     if targets.q is None:
         if not is_builtin_puma(robot):
-            raise UsageError(f"{targets.path}: column q1_rad: missing; nominal inverse kinematics is built in for "
-                             "the Puma 560 only, so give the controller's joint values q1_rad ... q{robot.n}_rad")
+            raise UsageError(f"{targets.path}, column q1_rad: missing; nominal inverse kinematics is built in for "
+                             f"the Puma 560 only, so give the controller's joint values q1_rad ... q{robot.n}_rad")
         from ..model.puma560 import CONFIGS, puma560_ik
 
         if args.config not in CONFIGS:
@@ -84,7 +113,13 @@ def _cmd_compensate(args) -> int:
     atomic_write_text(args.out, rows_to_csv(rows))
     counts = {k: int(v) for k, v in zip(*np.unique(result.status, return_counts=True))}
     print(f"compensated {len(rows)} targets ({', '.join(f'{v} {k}' for k, v in counts.items())}); wrote {args.out}")
-    return 0
+    failed = int((~np.isin(result.status, SUCCESS_STATUSES)).sum())
+    if failed:
+        kinds = ", ".join(f"{v} {k}" for k, v in counts.items() if k not in SUCCESS_STATUSES)
+        print(f"invcal: {failed} of {len(rows)} targets not compensated ({kinds}; see the status column and "
+              f"'invcal compensate --help'); exit status {EXIT_PARTIAL}", file=sys.stderr)
+        return EXIT_PARTIAL
+    return EXIT_OK
 
 
 def register(sub) -> None:
@@ -99,11 +134,16 @@ def register(sub) -> None:
         epilog="example:\n  invcal fit hybrid --robot puma560 --identified id/identified.toml "
         "--measurements m.csv --out hybrid.json",
     )
-    fit.add_argument("method", choices=("pisigma", "hybrid"))
-    fit.add_argument("--robot", required=True, help="nominal robot file or built-in name")
+    fit.add_argument("method", choices=("pisigma", "hybrid"), metavar="METHOD",
+                     help="pisigma: networks from nominal joints to corrections; hybrid: the same on what the "
+                          "identified model's own correction leaves")
+    fit.add_argument("--robot", required=True, metavar="ROBOT",
+                     help="the nominal robot: a robot file or a built-in name (puma560)")
     fit.add_argument("--identified", required=True, metavar="IDENTIFIED.toml", help="from invcal identify")
-    fit.add_argument("--measurements", required=True, metavar="M.csv")
-    fit.add_argument("--out", required=True, metavar="FILE.json")
+    fit.add_argument("--measurements", required=True, metavar="M.csv",
+                     help="measured full poses (with qw, qx, qy, qz) at commanded joints q1_rad ...")
+    fit.add_argument("--out", required=True, metavar="FILE.json", help="the compensator file to write (must not "
+                     "exist)")
     fit.add_argument("--training", choices=("lm", "lms"), default="lm",
                      help="Levenberg-Marquardt (default) or the paper's LMS")
     fit.add_argument("--epochs", type=int, default=None, help="LM iterations (200) or LMS epochs (5000)")
@@ -124,24 +164,34 @@ def register(sub) -> None:
         "come from its inverse kinematics in --config); write each row again with the corrected q1_rad ..., "
         "dq1_rad ..., the residual the identified model predicts, and a status. A row that could not be "
         "compensated keeps its nominal joint values and says why in its status.",
-        epilog="examples:\n  invcal compensate --robot puma560 --identified id/identified.toml --method "
-        "optimisation --targets targets.csv --out corrected.csv\n"
-        "  invcal compensate --robot puma560 --identified id/identified.toml --method kinematic --frame instrument "
-        "--targets tracker_targets.csv --out corrected.csv",
+        epilog="row statuses:\n" + "\n".join(f"  {k}: {v}" for k, v in STATUS_MEANINGS.items())
+        + f"\n\nexit status {EXIT_OK} when every target was compensated, {EXIT_PARTIAL} when some were not (the "
+        f"file is written, those rows say why), {EXIT_INPUT} for bad input (nothing written).\n\n"
+        "examples:\n  invcal compensate --robot puma560 --identified id/identified.toml --method "
+        "optimisation --frame instrument --targets targets.csv --out corrected.csv\n"
+        "  invcal compensate --robot puma560 --identified id/identified.toml --method kinematic --frame base "
+        "--targets base_targets.csv --out corrected.csv",
     )
-    comp.add_argument("--robot", required=True)
-    comp.add_argument("--identified", required=True, metavar="IDENTIFIED.toml")
-    comp.add_argument("--method", required=True, choices=("newton", "optimisation", "hopfield", "pisigma",
-                                                          "hybrid", "kinematic"))
-    comp.add_argument("--compensator", metavar="FILE.json", help="from invcal fit (pisigma, hybrid)")
-    comp.add_argument("--targets", required=True, metavar="TARGETS.csv")
-    comp.add_argument("--out", required=True, metavar="CORRECTED.csv")
-    comp.add_argument("--config", default="RIGHT-ABOVE-UP", help="Puma 560 branch when targets have no joints")
-    comp.add_argument("--frame", choices=("base", "instrument"), default="base",
-                      help="frame of the targets: the robot base frame (default; the identified [base] maps it into "
-                           "the instrument's) or the instrument frame the measurements were taken in")
+    comp.add_argument("--robot", required=True, metavar="ROBOT",
+                      help="the nominal robot (the controller's model): a robot file or a built-in name (puma560)")
+    comp.add_argument("--identified", required=True, metavar="IDENTIFIED.toml",
+                      help="the identified robot from invcal identify (OUT/identified.toml)")
+    comp.add_argument("--method", required=True, choices=METHOD_CHOICES, metavar="METHOD",
+                      help="; ".join(f"{k}: {v}" for k, v in METHOD_HELP.items()))
+    comp.add_argument("--compensator", metavar="FILE.json", help="the fitted network from invcal fit (pisigma, "
+                      "hybrid only)")
+    comp.add_argument("--targets", required=True, metavar="TARGETS.csv",
+                      help="desired poses: x_mm, y_mm, z_mm, qw, qx, qy, qz [, point_id] [, q1_rad ...]")
+    comp.add_argument("--out", required=True, metavar="CORRECTED.csv", help="the CSV to write (must not exist)")
+    comp.add_argument("--config", default="RIGHT-ABOVE-UP", metavar="BRANCH",
+                      help="Puma 560 only, when the targets have no joint columns: the branch of its nominal "
+                           "inverse kinematics (default RIGHT-ABOVE-UP; LEFT/RIGHT, ABOVE/BELOW, UP/DOWN)")
+    comp.add_argument("--frame", choices=("base", "instrument"), default=None, help=FRAME_HELP)
     comp.add_argument("--balance", type=float, default=500.0, metavar="L",
-                      help="Q = diag(1,1,1,L^2,L^2,L^2), L in mm/rad (default 500)")
-    comp.add_argument("--lambda", dest="lam", type=float, default=0.0, help="Hopfield regularisation Λ (default 0)")
-    comp.add_argument("--iterations", type=int, default=None, help="Newton-Raphson (2) / Hopfield (1) iterations")
+                      help="pose weight Q = diag(1,1,1,L^2,L^2,L^2), L in mm/rad (default 500: 1 mrad weighs as "
+                           "much as 0.5 mm)")
+    comp.add_argument("--lambda", dest="lam", type=float, default=0.0, metavar="LAMBDA",
+                      help="Hopfield only: regularisation Λ of the joint correction (default 0, the paper's)")
+    comp.add_argument("--iterations", type=int, default=None, metavar="K",
+                      help="Newton-Raphson (default 2) / Hopfield (default 1) iterations")
     comp.set_defaults(func=_cmd_compensate)

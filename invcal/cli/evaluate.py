@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from .common import UsageError, load_identified
+from .common import (
+    FRAME_HELP,
+    UsageError,
+    check_output_dir,
+    load_identified,
+    require_frame,
+)
+
+#: A median error this many times the other frame's makes evaluate warn that the frame looks wrong.
+FRAME_SUSPICION = 10.0
 
 
 def _cmd_evaluate(args) -> int:
@@ -17,20 +27,36 @@ def _cmd_evaluate(args) -> int:
     from ..measure.measurements import read_measurements, read_pose_table
     from ..model.builtin import resolve_robot
 
+    if args.out:
+        check_output_dir(args.out)
     robot = resolve_robot(args.robot)
+    if args.frame == "base" and args.identified is None:
+        raise UsageError("--frame base needs --identified IDENTIFIED.toml: its [base] maps the targets into the "
+                         "instrument frame the measurements are in; or give --frame instrument")
+    identified = load_identified(args.identified, robot) if args.identified else None
+    frame = require_frame(args.frame, identified, args.identified)
     targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
     meas = read_measurements(args.measurements, robot)
-    if args.frame == "base" and args.identified is None:
-        raise UsageError("--frame base (the default) needs --identified IDENTIFIED.toml: its [base] maps the targets "
-                         "into the instrument frame the measurements are in; or give --frame instrument")
-    identified = load_identified(args.identified, robot) if args.identified else None
-    rows, poses = evaluate_measurements(targets, meas, to_instrument(targets.T, args.frame, identified))
+    rows, poses = evaluate_measurements(targets, meas, to_instrument(targets.T, frame, identified))
+    warning = None
+    if identified is not None and identified.has_frames:
+        # the same measurements against the targets read in the other frame: a far better fit there
+        # means the targets are in that frame (a silent error of millimetres otherwise)
+        other = "base" if frame == "instrument" else "instrument"
+        alt, _ = evaluate_measurements(targets, meas, to_instrument(targets.T, other, identified))
+        here = float(np.median([r["position_error_mm"] for r in rows]))
+        there = float(np.median([r["position_error_mm"] for r in alt]))
+        if here > FRAME_SUSPICION * there and here > 0.0:
+            warning = (f"the targets look like they are in the {other} frame, not the {frame} frame: median "
+                       f"position error {here:.4g} mm as given, {there:.4g} mm with --frame {other}")
+            print(f"invcal: warning: {warning}", file=sys.stderr)
     pos = np.array([r["position_error_mm"] for r in rows])
     repeated = [p for p in poses if p["measurements"] > 1]
     lines = [f"# Evaluation of `{args.measurements}` against `{args.targets}`", "",
-             f"{len(rows)} measurements of {len(poses)} poses; targets in the {args.frame} frame"
+             f"{len(rows)} measurements of {len(poses)} poses; targets in the {frame} frame"
              + (f" (mapped into the instrument frame by the [base] of `{args.identified}`)"
-                if args.frame == "base" and identified is not None and identified.has_frames else "") + ".", "",
+                if frame == "base" and identified is not None and identified.has_frames else "") + ".", "",
+             *([f"**Warning:** {warning}.", ""] if warning else []),
              "| | mean | SD | max |", "|---|---|---|---|",
              f"| position error (mm) | {pos.mean():.4f} | {pos.std(ddof=1) if pos.size > 1 else 0:.4f} | {pos.max():.4f} |"]
     if meas.orientation:
@@ -67,16 +93,22 @@ def register(sub) -> None:
         description="Compare measured poses with their targets (matched by point_id): position and orientation "
         "errors, and ISO 9283 pose accuracy (AP) and repeatability (RP) of poses measured more than once. "
         "Position-only measurements give the position figures only.",
-        epilog="examples:\n  invcal evaluate --robot puma560 --identified id/identified.toml --targets targets.csv "
-        "--measurements after.csv --out eval/\n"
+        epilog="With an identified [base], evaluate also reads the targets in the other frame and warns when they "
+        "fit there 10 times better (median position error).\n\n"
+        "examples:\n  invcal evaluate --robot puma560 --identified id/identified.toml --frame base --targets "
+        "targets.csv --measurements after.csv --out eval/\n"
         "  invcal evaluate --robot puma560 --frame instrument --targets targets.csv --measurements after.csv",
     )
-    ev.add_argument("--robot", required=True)
-    ev.add_argument("--targets", required=True, metavar="TARGETS.csv", help="desired poses with point_id")
-    ev.add_argument("--measurements", required=True, metavar="VALIDATION.csv", help="measured after compensation")
+    ev.add_argument("--robot", required=True, metavar="ROBOT",
+                    help="the nominal robot: a robot file or a built-in name (puma560); gives the joint count and "
+                         "limits the files are checked against")
+    ev.add_argument("--targets", required=True, metavar="TARGETS.csv",
+                    help="desired poses with point_id (e.g. invcal compensate's input or output)")
+    ev.add_argument("--measurements", required=True, metavar="VALIDATION.csv",
+                    help="poses (or positions) measured after compensation, with the targets' point_id")
     ev.add_argument("--out", metavar="DIR", help="also write evaluation.csv, iso9283.csv, evaluation.md here")
     ev.add_argument("--identified", metavar="IDENTIFIED.toml", help="from invcal identify: its [base] maps "
                     "base-frame targets into the instrument frame (needed with --frame base)")
-    ev.add_argument("--frame", choices=("base", "instrument"), default="base",
-                    help="frame of the targets: robot base (default, needs --identified) or instrument")
+    ev.add_argument("--frame", choices=("base", "instrument"), default=None,
+                    help=FRAME_HELP + "; without --identified: instrument")
     ev.set_defaults(func=_cmd_evaluate)

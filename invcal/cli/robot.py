@@ -6,7 +6,7 @@ import argparse
 
 import numpy as np
 
-from .common import UsageError
+from .common import UsageError, check_output_file
 
 
 def _format_robot(robot) -> str:
@@ -50,6 +50,7 @@ def _cmd_robot_show(args) -> int:
 def _cmd_robot_export(args) -> int:
     from ..model.builtin import BUILTIN_ROBOTS
 
+    check_output_file(args.out, "OUT.toml")
     if args.name not in BUILTIN_ROBOTS:
         raise UsageError(f"unknown built-in robot {args.name!r} (built-in: {', '.join(sorted(BUILTIN_ROBOTS))})")
     BUILTIN_ROBOTS[args.name]().save(args.out)
@@ -58,10 +59,11 @@ def _cmd_robot_export(args) -> int:
 
 
 def _cmd_export_urdf(args) -> int:
-    from ..model.robot import DHRobot
+    from ..model.builtin import resolve_robot
     from ..model.urdf import export_urdf
 
-    robot = DHRobot.load(args.identified)
+    check_output_file(args.out, "OUT.urdf")
+    robot = resolve_robot(args.identified)
     export_urdf(robot, args.out)
     print(f"wrote {args.out} ({robot.n} revolute joints, metres)")
     return 0
@@ -98,6 +100,7 @@ def register_export(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example:\n  invcal export-urdf id/identified.toml puma560_calibrated.urdf",
     )
-    urdf.add_argument("identified", metavar="IDENTIFIED.toml")
-    urdf.add_argument("out", metavar="OUT.urdf")
+    urdf.add_argument("identified", metavar="ROBOT", help="a robot file (e.g. identify's OUT/identified.toml) or a "
+                      "built-in name (puma560)")
+    urdf.add_argument("out", metavar="OUT.urdf", help="the URDF file to write (must not exist)")
     urdf.set_defaults(func=_cmd_export_urdf)

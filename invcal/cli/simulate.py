@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
-from .common import UsageError
+from .common import UsageError, check_output_file
 
 
 def _cmd_simulate(args) -> int:
@@ -17,12 +16,16 @@ def _cmd_simulate(args) -> int:
     from ..measure.simulation import SimulationConfig
     from ..provenance import run_record, write_json
 
+    out = check_output_file(args.out)
+    sidecar = out.with_suffix(".json")
+    if sidecar.exists():
+        raise UsageError(f"--out {out}: its record {sidecar} exists; give a new name or remove it")
     try:
         parse_points(args.points)
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    if not args.scale > 0:
-        raise UsageError(f"--scale must be positive, got {args.scale}")
+        raise UsageError(f"--points {args.points}: {exc}") from None
+    if not (args.scale > 0 and np.isfinite(args.scale)):
+        raise UsageError(f"--scale must be a positive number, got {args.scale}")
     if args.repeat < 1:
         raise UsageError(f"--repeat must be at least 1, got {args.repeat}")
     config = SimulationConfig()
@@ -35,8 +38,6 @@ def _cmd_simulate(args) -> int:
     if args.geometric_only:
         config = config.geometric_only()
     area = CalibrationArea(scale=args.scale)
-    out = Path(args.out)
-    sidecar = out.with_suffix(".json")
     settings = {"points": args.points, "scale": args.scale, "area": area.to_dict(), "simulation": config.to_dict(),
                 "repeat": args.repeat, "instrument": args.instrument, "setup_seed": args.setup_seed}
     if args.joints is not None:
@@ -50,6 +51,10 @@ def _cmd_simulate(args) -> int:
         meas, dropped = data.measurements, data.dropped
         if args.repeat > 1:
             meas = _repeat(data.robot, meas.q, meas.point_id, args.repeat, args.seed)
+    if len(meas) == 0:
+        raise UsageError(f"--scale {args.scale:g}: none of the {dropped} poses is reachable within the joint limits; "
+                         "nothing written (the paper's area is --scale 1)" if args.joints is None else
+                         f"{args.joints}: no row has joint values; nothing written")
     write_measurements(out, meas)
     write_json(sidecar, run_record("invcal simulate", args.seed, settings, rows=len(meas),
                                    dropped_unreachable=dropped, robot="puma560"))
@@ -89,33 +94,54 @@ def _simulate_joints(args, config):
 def _read_joint_columns(path, robot):
     """``q1_rad ... qn_rad`` and ``point_id`` of a CSV; empty or NaN joint values mark rows to skip."""
     import csv
+    import io
 
-    from ..measure.measurements import MeasurementFileError
+    from ..fileio import read_user_text
+    from ..measure.measurements import MeasurementFileError, csv_delimiter
 
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            reader = csv.DictReader(fh)
-            cols = [f"q{j}_rad" for j in range(1, robot.n + 1)]
-            missing = [c for c in cols if c not in (reader.fieldnames or [])]
-            if missing:
-                raise MeasurementFileError(f"{path}, column {missing[0]}: missing column")
-            q, ids = [], []
-            for r, row in enumerate(reader, start=1):
-                values = []
-                for c in cols:
-                    text = (row[c] or "").strip()
-                    try:
-                        values.append(float(text) if text else np.nan)
-                    except ValueError:
-                        raise MeasurementFileError(f"{path}, row {r} (line {r + 1}), column {c}: not a number: "
-                                                   f"{text!r}") from None
-                q.append(values)
-                ids.append((row.get("point_id") or str(r)).strip())
-    except OSError as exc:
-        raise MeasurementFileError(f"{path}: cannot read joint file: {exc.strerror}") from None
+    text = read_user_text(path, "joint file", MeasurementFileError, encoding="utf-8-sig")
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=csv_delimiter(text, path))
+    header = [h.strip() for h in next(reader, [])]
+    if not header:
+        raise MeasurementFileError(f"{path}: the file is empty (a header line is needed)")
+    dup = next((h for h in header if header.count(h) > 1), None)
+    if dup is not None:
+        raise MeasurementFileError(f"{path}, line 1, column {dup}: appears twice in the header")
+    cols = [f"q{j}_rad" for j in range(1, robot.n + 1)]
+    missing = [c for c in cols if c not in header]
+    if missing:
+        raise MeasurementFileError(f"{path}, column {missing[0]}: missing column")
+    index = {h: k for k, h in enumerate(header)}
+    q, ids = [], []
+    for r, fields in enumerate(reader, start=1):
+        if not fields or all(not f.strip() for f in fields):
+            continue
+        if len(fields) != len(header):
+            raise MeasurementFileError(f"{path}, row {r} (line {r + 1}): has {len(fields)} fields, the header has "
+                                       f"{len(header)}")
+        values = []
+        for c in cols:
+            cell = fields[index[c]].strip()
+            try:
+                v = float(cell) if cell else np.nan  # empty: a row without joints (compensate's no solution)
+            except ValueError:
+                raise MeasurementFileError(f"{path}, row {r} (line {r + 1}), column {c}: not a number: "
+                                           f"{cell!r}") from None
+            if np.isinf(v):
+                raise MeasurementFileError(f"{path}, row {r} (line {r + 1}), column {c}: not finite: {cell!r}")
+            values.append(v)
+        q.append(values)
+        ids.append(fields[index["point_id"]].strip() if "point_id" in index and fields[index["point_id"]].strip()
+                   else str(r))
     if not q:
         raise MeasurementFileError(f"{path}: no data rows")
     q = np.array(q)
+    partial = np.flatnonzero(np.isnan(q).any(axis=1) & ~np.isnan(q).all(axis=1))
+    if partial.size:
+        r = int(partial[0])
+        c = int(np.flatnonzero(np.isnan(q[r]))[0])
+        raise MeasurementFileError(f"{path}, row {r + 1} (line {r + 2}), column q{c + 1}_rad: empty while other joints "
+                                   "of the row have values (a row is skipped only when all its joints are empty)")
     finite = np.isfinite(q)
     outside = np.argwhere(finite & ((q < robot.lower) | (q > robot.upper)))
     if outside.size:

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import UsageError
+from .common import UsageError, check_output_dir
 
 
 def _cmd_reproduce(args) -> int:
     from ..study.reproduce import reproduce
 
+    check_output_dir(args.out)
     reproduce(args.out, args.seed, args.quick)
     return 0
 
@@ -22,6 +23,7 @@ def _cmd_sweep(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    check_output_dir(args.out)
     run = run_sweep(SWEEPS[args.name], args.out, args.seed, workers=args.workers, scheduler=args.scheduler,
                     quick=args.quick)
     files = SUMMARIES[args.name](run.csv, Path(args.out))

@@ -27,6 +27,22 @@ import numpy as np
 
 SUCCESS_STATUSES = ("ok", "converged")
 
+#: Every status a compensated row can carry, and what it means for the row's joint values.
+STATUS_MEANINGS = {
+    "ok": "compensated: a fixed procedure (Newton-Raphson or Hopfield iterations, a network) ran to completion",
+    "converged": "compensated: the solver met its tolerance",
+    "near_singular": "not compensated (nominal joints kept): the Jacobian is near-singular there (a wrist "
+                     "singularity), so the correction is undetermined",
+    "correction_too_large": "not compensated (nominal joints kept): the correction exceeds the method's limit "
+                            "(0.25 rad), beyond what a calibration correction can be",
+    "max_iterations": "not compensated (nominal joints kept): the solver did not meet its tolerance (an "
+                      "unreachable target, or too far from the nominal joints)",
+    "not_finite": "not compensated (nominal joints kept): the correction or the input is not finite",
+    "ipopt:<status>": "not compensated (nominal joints kept): IPOPT did not return Solve_Succeeded",
+    "no_nominal_solution": "not compensated (joints left empty): the target is out of reach of the nominal "
+                           "inverse kinematics in the chosen --config, within the joint limits",
+}
+
 
 @dataclass
 class CompensationResult:

@@ -177,6 +177,10 @@ def compensate_targets(comp, identified, T_desired, q_nominal, point_id, valid=N
     return Compensated(T_desired, q_nominal, q, dq, predicted, status, tuple(point_id))
 
 
+def _known(v):
+    return float(v) if np.isfinite(v) else ""
+
+
 def compensated_rows(c: Compensated):
     from ..model.rotations import quaternion_from_matrix
 
@@ -187,10 +191,11 @@ def compensated_rows(c: Compensated):
         row.update({name: float(v) for name, v in zip(("x_mm", "y_mm", "z_mm"), c.T_desired[k, :3, 3])})
         row.update({name: float(v) for name, v in zip(("qw", "qx", "qy", "qz"), quat[k])})
         n = c.q.shape[1]
-        row.update({f"q{j + 1}_nominal_rad": float(c.q_nominal[k, j]) for j in range(n)})
-        row.update({f"q{j + 1}_rad": float(c.q[k, j]) for j in range(n)})
-        row.update({f"dq{j + 1}_rad": float(c.dq[k, j]) for j in range(n)})
-        row["predicted_position_mm"] = float(np.linalg.norm(c.predicted[k, :3]))
+        # a value that is not known (no nominal solution, a failed correction) is left empty, never "nan"
+        row.update({f"q{j + 1}_nominal_rad": _known(c.q_nominal[k, j]) for j in range(n)})
+        row.update({f"q{j + 1}_rad": _known(c.q[k, j]) for j in range(n)})
+        row.update({f"dq{j + 1}_rad": _known(c.dq[k, j]) for j in range(n)})
+        row["predicted_position_mm"] = _known(np.linalg.norm(c.predicted[k, :3]))
         ori = float(np.degrees(np.linalg.norm(c.predicted[k, 3:])))
         row["predicted_orientation_deg"] = ori if np.isfinite(ori) else ""  # empty: not known (a tool point)
         row["status"] = str(c.status[k])

@@ -152,6 +152,26 @@ class PoseTable:
     orientation: bool = True
 
 
+#: Field separators a measurement file may use (the header decides which); the decimal point is always ".".
+DELIMITERS = (",", ";", "\t")
+
+
+def csv_delimiter(text: str, path) -> str:
+    """The field separator of a CSV's header line: ``,`` or, when the header has none, ``;`` or a tab.
+
+    A header with none of them but several words (spaces) is refused: the
+    columns cannot be told apart.
+    """
+    header = text.split("\n", 1)[0]
+    for d in DELIMITERS:
+        if d in header:
+            return d
+    if len(header.split()) > 1:
+        raise MeasurementFileError(f"{path}, line 1: the header has no field separator (',', ';' or tab): "
+                                   f"{header[:60]!r}")
+    return ","
+
+
 def read_pose_table(path, robot, joints="required", kind="measurement", orientation="required") -> PoseTable:
     """Read and check a CSV of poses (and joint values) for ``robot``.
 
@@ -175,7 +195,7 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
     """
     path = Path(path)
     text = read_user_text(path, f"{kind} file", MeasurementFileError, encoding="utf-8-sig")
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text), delimiter=csv_delimiter(text, path))
     try:
         header = [h.strip() for h in next(reader)]
     except StopIteration:

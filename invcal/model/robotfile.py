@@ -32,6 +32,7 @@ precision (``repr``), so a save / load round trip is exact. Lengths are mm.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import tomllib
@@ -52,6 +53,13 @@ _ANGLE_KEYS = ("alpha", "theta_offset", "lower", "upper", "beta")
 _JOINT_KEYS = {"a_mm", "d_mm"} | {f"{k}_{u}" for k in _ANGLE_KEYS for u in ("deg", "rad")}
 _TOP_KEYS = {"name", "convention", "joint", "base", "tool"}
 _FRAME_KEYS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
+
+
+def _unknown_key(where, key, allowed, hint=""):
+    """The one-line refusal of an unknown key, with the nearest allowed key when one is close."""
+    close = difflib.get_close_matches(key, sorted(allowed), n=1, cutoff=0.6)
+    suggestion = f"; did you mean '{close[0]}'?" if close else f" (allowed: {', '.join(sorted(allowed))})"
+    return RobotFileError(f"{where}: unknown key '{key}'{suggestion}{hint}")
 
 
 def _number(value, where):
@@ -85,7 +93,7 @@ def _frame_table(data, key, source):
     allowed = _FRAME_KEYS + (("point",) if key == "tool" else ())
     unknown = sorted(set(table) - set(allowed))
     if unknown:
-        raise RobotFileError(f"{where}: unknown key '{unknown[0]}' (allowed: {', '.join(allowed)})")
+        raise _unknown_key(where, unknown[0], allowed)
     if not isinstance(table.get("point", False), bool):
         raise RobotFileError(f"{where}: key 'point': expected true or false, got {table['point']!r}")
     values = []
@@ -111,7 +119,7 @@ def robot_from_dict(data: dict, source: str = "<robot>") -> DHRobot:
     """
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
-        raise RobotFileError(f"{source}: unknown key '{unknown[0]}' (allowed: {', '.join(sorted(_TOP_KEYS))})")
+        raise _unknown_key(source, unknown[0], _TOP_KEYS)
     name = data.get("name", "")
     if not isinstance(name, str):
         raise RobotFileError(f"{source}: key 'name': expected a string, got {name!r}")
@@ -130,8 +138,8 @@ def robot_from_dict(data: dict, source: str = "<robot>") -> DHRobot:
         where = f"{source}: joint {i}"
         unknown = sorted(set(joint) - _JOINT_KEYS)
         if unknown:
-            hint = " (lengths are in mm: a_mm, d_mm)" if unknown[0][0] in "ad" else ""
-            raise RobotFileError(f"{where}: unknown key '{unknown[0]}'{hint}")
+            hint = " (lengths are in mm: a_mm, d_mm)" if unknown[0][0] in "ad" and unknown[0][1:2] == "_" else ""
+            raise _unknown_key(where, unknown[0], _JOINT_KEYS, hint)
         for key in ("a_mm", "d_mm"):
             if key not in joint:
                 raise RobotFileError(f"{where}: missing key '{key}'")

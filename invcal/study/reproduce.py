@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -14,26 +17,54 @@ STUDIES = (("table2", table2), ("table3", table3), ("table4", table4), ("fig4", 
            ("fig6", fig6), ("fig7_9", fig7_9), ("cost", cost))
 
 
-def reproduce(out="results", seed=1996, quick=False, stream=sys.stderr) -> list:
-    """Run every study into ``out``, with a progress line per study; returns the files written."""
+def reproduce(out="results", seed=1996, quick=False, stream=None) -> list:
+    """Run every study into ``out``, with a progress line per study; returns the files written.
+
+    The files are built in a temporary sibling folder and moved into ``out``
+    only when every study has finished, so an interrupted or failed run
+    leaves ``out`` as it was (other files already in ``out``, such as the
+    sweeps' or the benchmarks', are kept).
+    """
+    stream = sys.stderr if stream is None else stream
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    build = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        try:
+            written = _run_all(build, seed, quick, stream, out)
+        except BaseException:
+            print(file=stream, flush=True)  # end the progress line before the error or interruption
+            raise
+        out.mkdir(exist_ok=True)
+        moved = []
+        for path in written:
+            rel = Path(path).relative_to(build)
+            target = out / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+            moved.append(target)
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
+    return moved
+
+
+def _run_all(build, seed, quick, stream, out):
     written, seconds = [], {}
     total = len(STUDIES) + 1
     for k, (name, module) in enumerate(STUDIES, start=1):
         print(f"[{k}/{total}] {name} ...", file=stream, end="", flush=True)
         t0 = time.perf_counter()
-        files = list(module.compute(out, seed=seed, quick=quick))
+        files = list(module.compute(build, seed=seed, quick=quick))
         if hasattr(module, "plot"):
-            files += list(module.plot(out))
+            files += list(module.plot(build))
         seconds[name] = time.perf_counter() - t0
         written += files
         print(f" {seconds[name]:.1f} s, {len(files)} files", file=stream, flush=True)
     print(f"[{total}/{total}] REPORT.md ...", file=stream, end="", flush=True)
-    written.append(write_report(out, seed, seconds, quick))
-    record = out / "reproduce.json"
+    written.append(write_report(build, seed, seconds, quick))
+    record = build / "reproduce.json"
     write_json(record, run_record("invcal reproduce", seed, {"quick": quick},
-                                  files=sorted(str(Path(p).relative_to(out)) for p in written)))
+                                  files=sorted(str(Path(p).relative_to(build)) for p in written)))
     written.append(record)
     print(f" done; {len(written)} files in {out}/ in {sum(seconds.values()):.0f} s", file=stream, flush=True)
-    return written
+    return [Path(p) for p in written]

@@ -1,7 +1,10 @@
 """Running a sweep: one cached result per point, on a process pool or a Dask cluster.
 
 Each point is a JSON-able configuration. Its key is the SHA-256 of the
-canonical JSON of ``{sweep, seed, config, format}``; its result (the point's
+canonical JSON of ``{sweep, seed, config, format, code}``, ``code`` being
+invcal's version and a hash of the source of every module a point runs
+(:func:`code_fingerprint`), so a changed computation never reuses an old
+point; its result (the point's
 rows) is written atomically to ``<out>/sweep_<name>_points/<key>.json`` as
 soon as it arrives. A rerun computes only the points without a file, so an
 interrupted sweep (even by SIGKILL) resumes where it stopped, and the table
@@ -18,6 +21,7 @@ same submit / as-completed loop.
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import hashlib
 import json
 import sys
@@ -32,10 +36,34 @@ from ..fileio import atomic_write_text
 FORMAT = "invcal.sweep/1"
 
 
+#: The code a sweep point runs, relative to the package: every layer up to the studies' pipeline, the
+#: sweep definitions and this engine (not the command line, the summaries or the other studies).
+CODE = ("errors.py", "fileio.py", "provenance.py", "model", "measure", "identify", "compensate", "evaluate",
+        "study/pipeline.py", "sweep/definitions.py", "sweep/engine.py")
+
+
+@functools.lru_cache(maxsize=4)
+def code_fingerprint(root=None) -> str:
+    """invcal's version and the SHA-256 of the source files in :data:`CODE` (names and bytes).
+
+    ``root``: the package folder to hash (default: this installed package's).
+    """
+    from ..provenance import package_version
+
+    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
+    digest = hashlib.sha256()
+    for entry in CODE:
+        path = root / entry
+        files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
+        for f in files:
+            digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return f"{package_version()}:{digest.hexdigest()[:16]}"
+
+
 def point_key(sweep: str, seed: int, config: dict) -> str:
-    """Hash of a point's full configuration (hex, 24 characters)."""
-    text = json.dumps({"sweep": sweep, "seed": seed, "config": config, "format": FORMAT}, sort_keys=True,
-                      separators=(",", ":"))
+    """Hash of a point's full configuration and of the code that computes it (hex, 24 characters)."""
+    text = json.dumps({"sweep": sweep, "seed": seed, "config": config, "format": FORMAT,
+                       "code": code_fingerprint()}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -119,6 +147,9 @@ def run_sweep(sweep, out, seed=1996, workers=None, scheduler=None, quick=False, 
                 atomic_write_text(points_dir / f"{result['key']}.json", json.dumps(result, sort_keys=True) + "\n")
                 done += 1
                 _progress(stream, done, len(keys), cached, t0)
+        except KeyboardInterrupt:
+            print(file=stream)
+            raise KeyboardInterrupt(f"{done} of {len(keys)} points cached in {points_dir}; rerun to resume") from None
         finally:
             if executor is not None:
                 executor.shutdown(cancel_futures=True)
