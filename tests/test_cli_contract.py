@@ -264,3 +264,34 @@ def test_every_documented_status_is_in_the_readme():
         assert f"| {code} |" in section
     for status in STATUS_MEANINGS:
         assert f"`{status}`" in section
+
+
+def _commands():
+    from invcal.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for name, parser in sub.choices.items():
+        nested = [a for a in parser._actions if isinstance(a, type(sub))]
+        if nested:
+            for inner, p in nested[0].choices.items():
+                yield f"{name} {inner}", p
+        else:
+            yield name, parser
+
+
+def test_every_option_has_help_and_is_in_the_readme_synopsis():
+    readme = (ROOT / "README.md").read_text()
+    synopsis = readme.split("## Command line", 1)[1].split("```", 2)[1]
+    for name, parser in _commands():
+        lines = [line for line in synopsis.splitlines()]
+        start = next(k for k, line in enumerate(lines) if line.startswith(f"invcal {name} ") or line == f"invcal {name}")
+        block = [lines[start]] + [line for line in lines[start + 1:]][: next(
+            (k for k, line in enumerate(lines[start + 1:]) if line.startswith("invcal ")), len(lines))]
+        text = " ".join(block)
+        for action in parser._actions:
+            if action.dest == "help":
+                continue
+            assert action.help, f"invcal {name}: {action.option_strings or action.dest} has no help text"
+            for option in action.option_strings:
+                if option.startswith("--"):
+                    assert option in text, f"README synopsis of invcal {name} lacks {option}"

@@ -196,3 +196,19 @@ def test_benchmark_script_writes_its_table(tmp_path):
     # the engines agree with their references (values, not times)
     assert frame.set_index("method").max_residual_mm["invcal_batched"] < 1e-9
     assert (out.with_suffix(".json")).exists() and (out.with_suffix(".md")).exists()
+
+
+def test_realtime_optimisation_with_position_only_weights_is_the_batched_solution(calibration):
+    """Balance 0 weighs position only: the square Newton iteration does not solve that problem, so every pose
+    goes to the batched solver and the answers are identical."""
+    from invcal.compensate.optimisation import BatchedOptimisation
+    from invcal.identify.identification import PoseWeights
+
+    comp = BatchedOptimisation(calibration.ident_paper.robot, PoseWeights(0.0))
+    fast = RealtimeCompensator(comp, measured=False)
+    T, q0 = calibration.data.desired[:5], calibration.data.q_nominal[:5]
+    batched = comp.compensate(T, q0)
+    for k in range(5):
+        one = fast(T[k], q0[k])
+        assert not one.fast and one.status == batched.status[k]
+        np.testing.assert_array_equal(one.q, batched.q[k])

@@ -57,7 +57,9 @@ def register(sub) -> None:
         epilog="examples:\n  invcal sweep weights\n  invcal sweep workspace --workers 2 --out sweeps/\n"
         "  invcal sweep noise --scheduler tcp://127.0.0.1:8786",
     )
-    sweep.add_argument("name", choices=("weights", "workspace", "noise"))
+    sweep.add_argument("name", choices=("weights", "workspace", "noise"), metavar="NAME",
+                       help="weights: Q (balance L) and Λ of the Hopfield network; workspace: the area's size and "
+                            "the training poses; noise: measurement noise and the non-geometric errors")
     sweep.add_argument("--out", default="results", metavar="DIR", help="output directory (default results/)")
     sweep.add_argument("--workers", type=int, default=None, help="local process-pool size (default: CPU count)")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",

@@ -114,6 +114,11 @@ def _measurement_target(robot, T_desired, q0, T_measured):
 
 
 def _optimisation(comp, T, q0, M, measured, steps):
+    if comp.model.n != 6 or np.any(comp.weights.diagonal() == 0.0):
+        # Newton's square iteration solves pose_error = 0, which is the weighted minimiser only for six joints
+        # with every component weighted; otherwise every pose goes to the batched solver (the fast path
+        # never accepts)
+        return ca.SX.zeros(comp.model.n, 1), ca.SX(0)
     z = _measurement_target(comp.model, T, q0, M) if measured else T
     q, ok = _newton_solve(comp.model, z, q0, steps, comp.tol_mm, comp.tol_rad)
     return q - q0, ok

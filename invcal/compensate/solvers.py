@@ -29,9 +29,9 @@ exact; with unequal rotation weights it is not, and that iteration stops
 where ``J^T W e = 0``, away from the minimiser of an unreachable target.)
 
 A point has converged when its error meets the tolerances on the weighted
-components: the position error (over the weighted axes) below ``tol_mm`` and
-the rotation error below ``tol_rad``, a criterion left out when none of its
-components is weighted (position-only targets are judged on position alone).
+components: the length of the position error over the axes with non-zero
+weight below ``tol_mm``, that of the rotation vector over its weighted axes
+below ``tol_rad`` (position-only targets are judged on position alone).
 A point that cannot meet them (an unreachable target) is reported not
 converged, with its residual, at the least cost the iteration found.
 """
@@ -153,9 +153,9 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
         ``(1, 1, 1, 500², 500², 500²)`` (1/mm²). Zero rotation weights make
         the targets position-only.
     tol_mm, tol_rad : float
-        Converged when the position error (over the axes with non-zero
-        weight) is below ``tol_mm`` and the rotation error below ``tol_rad``;
-        a criterion none of whose components is weighted is left out.
+        Converged when the position error is below ``tol_mm`` and the
+        rotation error below ``tol_rad``, each measured over its components
+        with non-zero weight (none: always met).
     max_iter : int
     damping : float
         Initial ``λ``, relative to the largest diagonal entry of ``E^T W E``.
@@ -166,14 +166,12 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
     w = np.array([1.0, 1.0, 1.0, 2.5e5, 2.5e5, 2.5e5]) if weights_diag is None else np.asarray(weights_diag, float)
     if w.shape != (6,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
         raise ValueError(f"weights_diag must be 6 finite non-negative numbers, not all zero; got {w}")
-    pos_axes = w[:3] > 0
-    check_rot = bool(np.any(w[3:] > 0))
+    pos_axes, rot_axes = w[:3] > 0, w[3:] > 0
 
     def met(err):
-        ok = np.linalg.norm(err[:, :3][:, pos_axes], axis=1) < tol_mm
-        if check_rot:
-            ok &= np.linalg.norm(err[:, 3:], axis=1) < tol_rad
-        return ok
+        """The tolerances, on the weighted components (an unweighted one is not part of the objective)."""
+        return (np.linalg.norm(err[:, :3][:, pos_axes], axis=1) < tol_mm) & \
+            (np.linalg.norm(err[:, 3:][:, rot_axes], axis=1) < tol_rad)
 
     lam = np.full(N, damping)
     iterations = np.zeros(N, dtype=int)
