@@ -9,7 +9,8 @@ from invcal.cli import main
 from invcal.identify.identifiability import analyse, identifiability
 from invcal.identify.identification import PoseWeights, identify, identify_linear
 from invcal.measure.datasets import simulate_dataset
-from invcal.measure.simulation import SimulationConfig
+from invcal.measure.simulation import SimulationConfig, tracker_setup
+from invcal.model.puma560 import TABLE2_ERRORS
 from invcal.model.rotations import matrix_from_rotvec
 from invcal.model.symbolic import pose_error as symbolic_pose_error
 
@@ -45,6 +46,16 @@ def test_noise_free_identification_is_exact(geometric, model_name):
     assert np.linalg.norm(e[:, :3], axis=1).max() < 1e-5
 
 
+def dh_link(theta, d, a, alpha):
+    """``Rz(θ) Tz(d) Tx(a) Rx(α)`` (mm, rad)."""
+    ct, st, ca_, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    return np.array([[ct, -st * ca_, st * sa, a * ct], [st, ct * ca_, -ct * sa, a * st], [0, sa, ca_, d], [0, 0, 0, 1]])
+
+
+#: What the frame convention holds at nominal for the Puma 560 with base and tool (frame or point).
+HELD_AT_NOMINAL = ["dd1_mm", "dtheta1_rad", "da6_mm", "dd6_mm", "dalpha6_rad", "dtheta6_rad"]
+
+
 def test_unknown_base_and_tool_are_identified_exactly():
     """Noise-free data, geometric truth plus a misregistered base and a misaligned tool."""
     config = SimulationConfig().geometric_only().replace(
@@ -60,18 +71,74 @@ def test_unknown_base_and_tool_are_identified_exactly():
     assert np.linalg.norm(e[:, :3], axis=1).max() < 1e-5
     # what D-H alone cannot absorb: the tool's rotation about the flange y axis, the base's tilt
     assert np.degrees(np.linalg.norm(dh_only.residuals[:, 3:], axis=1)).mean() > 0.3
-    # the redundancies are reported, not identified: the base's z and yaw absorb Δd1 and Δθ1, the
-    # tool's x, z, rx, rz the last link's a, d, α, θ (the QR order picks which of each pair stays)
-    dropped = {name for name, free in zip(model.error_names(True), res.free) if not free}
-    assert len(dropped) == 6 and set(res.extra["dropped"]) == dropped
-    assert len(dropped & {"dd1_mm", "dbase_z_mm"}) == 1 and len(dropped & {"dtheta1_rad", "dbase_rz_rad"}) == 1
-    last_link_and_tool = {"da6_mm", "dd6_mm", "dalpha6_rad", "dtheta6_rad", "dtool_x_mm", "dtool_z_mm",
-                          "dtool_rx_rad", "dtool_rz_rad"}
-    assert len(dropped & last_link_and_tool) == 4
+    # the redundancies are reported, not identified, by the convention: the base's z and yaw absorb Δd1 and
+    # Δθ1, the tool frame the last link's four errors; those D-H errors are held at nominal
+    dropped = [name for name, free in zip(model.error_names(True), res.free) if not free]
+    assert dropped == HELD_AT_NOMINAL == res.extra["dropped"] == res.extra["redundant"]
+    assert res.delta[0, 1] == res.delta[0, 3] == 0.0 and np.all(res.delta[5] == 0.0)
     combos = res.extra["unidentifiable"]
     assert len(combos) == 6
     assert any("dd1_mm" in c and "dbase_z_mm" in c for c in combos)
     assert any("dtheta1_rad" in c and "dbase_rz_rad" in c for c in combos)
+    # so the identified base is the true one moved by the true Δd1 along and Δθ1 about z0 (the frame in which
+    # the nominal first link is exact), and the tool is the true one seen from the nominal last link
+    truth = TABLE2_ERRORS
+    base = data.robot.instrument_frame() @ dh_link(truth[0, 3], truth[0, 1], 0.0, 0.0)
+    nominal = puma560()
+    link6 = [nominal.theta_offset[5], nominal.d[5], nominal.a[5], nominal.alpha[5]]
+    true6 = dh_link(*(np.array(link6) + truth[5, [3, 1, 0, 2]]))
+    tool = np.linalg.inv(dh_link(*link6)) @ true6 @ data.robot.tool()
+    # exact data and model: the solver's tolerance (1e-10, scaled) leaves far less than 1e-6 mm and rad
+    np.testing.assert_allclose(res.robot.base, base, atol=1e-6)
+    np.testing.assert_allclose(res.robot.tool, tool, atol=1e-6)
+
+
+def _frames_distance(A, B):
+    """Position (mm) and rotation (rad) distance of two rigid transforms."""
+    from invcal.model.rotations import rotvec_from_matrix
+
+    return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), float(np.linalg.norm(rotvec_from_matrix(A[:3, :3].T @ B[:3, :3])))
+
+
+@pytest.mark.parametrize("instrument", ["cmm", "tracker"])
+def test_frame_convention_does_not_depend_on_row_order_or_noise(instrument):
+    """The same poses shuffled, and with noise: the same free set, and the same base and tool.
+
+    Before the convention, QR's pivoting chose which of each redundant pair to keep from the row order, and
+    the identified base jumped by the true Δd1 (0.244 mm) or Δθ1 (1 mrad) between runs. Shuffled, the
+    answer is the same to the solver's tolerance (1e-6 mm / rad asked); with noise it moves by its
+    standard error only: the CMM's (2 µm, 20 µrad) moves it by ~0.01 mm and 3e-5 rad, a tenth of the
+    tracker's specification (1 µm + 0.6 µm/m) by ~3e-3 mm and 3e-5 rad: 0.05 mm and 0.1 mrad are far
+    below a flip of the convention.
+    """
+    if instrument == "cmm":
+        clean = SimulationConfig().geometric_only().replace(
+            tool_rotvec_rad=(0.015, 0.02, 0.0), base_position_mm=(2.0, -1.5, 0.5), base_rotvec_rad=(8e-4, -6e-4, 3e-4))
+        noisy = clean.replace(cmm_position_sigma_mm=0.002, cmm_orientation_sigma_rad=2e-5)
+    else:
+        clean = tracker_setup(np.random.default_rng(3)).geometric_only()
+        noisy = clean.replace(tracker_sigma_mm=0.001, tracker_sigma_mm_per_m=0.0006)
+    data = simulate_dataset(4, clean)
+    ident = data.measurements.subset(data.subsets.identification)
+    model = puma560().with_hayati()
+    runs = [identify(model, ident, frames=True),
+            identify(model, ident.subset(np.random.default_rng(0).permutation(len(ident))), frames=True)]
+    noisy_data = simulate_dataset(4, noisy)
+    runs.append(identify(model, noisy_data.measurements.subset(noisy_data.subsets.identification)
+                         .subset(np.random.default_rng(1).permutation(len(ident))), frames=True))
+    # a tool point's rotation is not a parameter at all; of the others, exactly the documented ones are held
+    not_offered = ["dtool_rx_rad", "dtool_ry_rad", "dtool_rz_rad"] if instrument == "tracker" else []
+    for res in runs:
+        assert res.success and res.extra["dropped"] == HELD_AT_NOMINAL
+        assert [n for n, f in zip(model.error_names(True), res.free) if not f] == HELD_AT_NOMINAL + not_offered
+    for frame in ("base", "tool"):
+        a, b, c = (getattr(r.robot, frame) for r in runs)
+        assert max(_frames_distance(a, b)) < 1e-6
+        position, rotation = _frames_distance(a, c)
+        assert position < 0.05 and rotation < 1e-4, (frame, position, rotation)
+    if instrument == "tracker":
+        reference = runs[0]
+        assert reference.robot.tool_point and reference.extra["no_effect"] == []
 
 
 def test_bfgs_and_linear_agree_with_ipopt(geometric):
@@ -167,7 +234,7 @@ def test_identify_command(tmp_path, capsys):
     assert len((out / "residuals.csv").read_text().splitlines()) == 289
 
 
-def test_identify_command_failures_write_nothing(tmp_path, monkeypatch, capsys):
+def test_identify_command_failures_write_nothing_or_the_report_only(tmp_path, monkeypatch, capsys):
     m = tmp_path / "m.csv"
     assert main(["simulate", "--out", str(m), "--seed", "2"]) == 0
     lines = m.read_text().splitlines()
@@ -177,12 +244,14 @@ def test_identify_command_failures_write_nothing(tmp_path, monkeypatch, capsys):
     assert main(["identify", "puma560", str(bad), "--out", str(out)]) == 2
     assert "duplicate" in capsys.readouterr().err and not out.exists()
 
-    import invcal.identify.identification as identification
+    from invcal.identify import identification
 
     real = identification.identify
     monkeypatch.setattr(identification, "identify", lambda *a, **k: real(*a, **k, max_iter=1))
     assert main(["identify", "puma560", str(m), "--out", str(out)]) == 1
-    assert "Maximum_Iterations_Exceeded" in capsys.readouterr().err and not out.exists()
+    # a failed solve writes its report only, which says why; never identified.toml
+    assert "Maximum_Iterations_Exceeded" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
 
 
 def test_identify_command_on_another_robot(tmp_path):

@@ -24,7 +24,11 @@ from conftest import random_robot
 
 import invcal
 from invcal.compensate.pisigma import PiSigma
-from invcal.compensate.solvers import pose_error_jacobian, so3_right_jacobian_inverse, solve_pose
+from invcal.compensate.solvers import (
+    pose_error_jacobian,
+    so3_right_jacobian_inverse,
+    solve_pose,
+)
 from invcal.model import symbolic
 from invcal.model.robot import perturbation
 from invcal.model.rotations import matrix_from_rotvec

@@ -112,7 +112,7 @@ def test_the_cache_key_follows_the_code(tmp_path):
     root = tmp_path / "invcal"
     shutil.copytree(Path(invcal.__file__).parent, root)
     before = fingerprint(root)
-    assert before == engine.code_fingerprint()  # a copy of the package: the same code, the same keys
+    assert before == fingerprint(None)  # a copy of the package: the same code, the same keys
     (root / "cli" / "study.py").write_text("# the command line is not the computation\n")
     assert fingerprint(root) == before
     newton = root / "compensate" / "newton.py"

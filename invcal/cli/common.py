@@ -13,14 +13,54 @@ class UsageError(InputError):
     """Bad input from the user: reported in one line, exit status 2."""
 
 
-def load_identified(path, robot):
+def whole_number(minimum=0):
+    """An argparse ``type``: a whole number >= ``minimum`` (argparse names the option in its one-line error)."""
+    def parse(text):
+        import argparse
+
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+    parse.__name__ = "whole number"
+    return parse
+
+
+def load_identified(path, robot, robot_arg=None):
+    """The identified robot file, checked against the nominal robot (``robot_arg``: what ``--robot`` said)."""
     from ..model.robot import DHRobot
 
     identified = DHRobot.load(path)
     if identified.n != robot.n:
-        raise UsageError(f"{path}: the identified robot has {identified.n} joints, {robot.name or 'the robot'} "
-                         f"{robot.n}")
+        raise UsageError(f"{path}: the identified robot has {identified.n} joints, but the nominal robot "
+                         f"(--robot {robot_arg or robot.name}) has {robot.n}; identify with that robot, "
+                         "or give the robot it was identified with")
     return identified
+
+
+def real_number(minimum=None, positive=False, maximum=None):
+    """An argparse ``type``: a finite number, >= ``minimum`` (or > 0) and <= ``maximum`` where given."""
+    def parse(text):
+        import argparse
+
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not np.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        if positive and value <= 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        if minimum is not None and value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum:g}, got {text}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum:g}, got {text}")
+        return value
+    parse.__name__ = "number"
+    return parse
 
 
 def is_builtin_puma(robot) -> bool:
@@ -39,13 +79,16 @@ def check_output_file(path, option="--out") -> Path:
     """
     import os
 
-    path = Path(path)
+    text = str(path)
+    if not text.strip():
+        raise UsageError(f"{option}: empty path; give a file name")
+    if text.endswith((os.sep, "/")) or Path(text).name in ("", ".", ".."):
+        raise UsageError(f"{option} {text}: names a directory; give a file name")
+    path = Path(text)
     if path.exists() or path.is_symlink():
         what = "a directory" if path.is_dir() else "a file"
         raise UsageError(f"{option} {path}: {what} of that name exists; give a new name or remove it")
     _check_writable_parent(path, option)
-    if str(path).endswith(os.sep):
-        raise UsageError(f"{option} {path}: names a directory; give a file name")
     return path
 
 
@@ -57,6 +100,8 @@ def check_output_dir(path, option="--out", may_exist=True) -> Path:
     """
     import os
 
+    if not str(path).strip():
+        raise UsageError(f"{option}: empty path; give a directory")
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {path}: is a file, not a directory")

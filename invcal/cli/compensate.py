@@ -15,8 +15,10 @@ from .common import (
     check_output_file,
     is_builtin_puma,
     load_identified,
+    real_number,
     refuse_duplicate_ids,
     require_frame,
+    whole_number,
 )
 
 #: ``--method`` of compensate, each with what it does.
@@ -38,7 +40,7 @@ def _cmd_fit(args) -> int:
 
     check_output_file(args.out)
     robot = resolve_robot(args.robot)
-    identified = load_identified(args.identified, robot)
+    identified = load_identified(args.identified, robot, args.robot)
     meas = read_measurements(args.measurements, robot)
     doc = fit_compensator(args.method, robot, identified, args.identified, meas, training=args.training,
                           epochs=args.epochs, seed=args.seed, ridge=args.ridge)
@@ -72,7 +74,7 @@ def _cmd_compensate(args) -> int:
     if not args.balance >= 0 or not np.isfinite(args.balance):
         raise UsageError(f"--balance must be a finite number >= 0, got {args.balance}")
     robot = resolve_robot(args.robot)
-    identified = load_identified(args.identified, robot)
+    identified = load_identified(args.identified, robot, args.robot)
     frame = require_frame(args.frame, identified, args.identified)
     network = None
     if args.compensator is not None:
@@ -146,9 +148,9 @@ def register(sub) -> None:
                      "exist)")
     fit.add_argument("--training", choices=("lm", "lms"), default="lm",
                      help="Levenberg-Marquardt (default) or the paper's LMS")
-    fit.add_argument("--epochs", type=int, default=None, help="LM iterations (200) or LMS epochs (5000)")
-    fit.add_argument("--seed", type=int, default=0, help="initial weights (default 0)")
-    fit.add_argument("--ridge", type=float, default=None,
+    fit.add_argument("--epochs", type=whole_number(1), default=None, help="LM iterations (200) or LMS epochs (5000)")
+    fit.add_argument("--seed", type=whole_number(0), default=0, help="initial weights (default 0)")
+    fit.add_argument("--ridge", type=real_number(minimum=0.0), default=None,
                      help="weight decay of the LM training (default 0.1 for pisigma, 0.3 for hybrid; keeps the "
                      "network smooth between calibration poses, which a grid samples only twice per orientation angle)")
     fit.set_defaults(func=_cmd_fit)
@@ -187,11 +189,11 @@ def register(sub) -> None:
                       help="Puma 560 only, when the targets have no joint columns: the branch of its nominal "
                            "inverse kinematics (default RIGHT-ABOVE-UP; LEFT/RIGHT, ABOVE/BELOW, UP/DOWN)")
     comp.add_argument("--frame", choices=("base", "instrument"), default=None, help=FRAME_HELP)
-    comp.add_argument("--balance", type=float, default=500.0, metavar="L",
+    comp.add_argument("--balance", type=real_number(minimum=0.0), default=500.0, metavar="L",
                       help="pose weight Q = diag(1,1,1,L^2,L^2,L^2), L in mm/rad (default 500: 1 mrad weighs as "
                            "much as 0.5 mm)")
-    comp.add_argument("--lambda", dest="lam", type=float, default=0.0, metavar="LAMBDA",
+    comp.add_argument("--lambda", dest="lam", type=real_number(minimum=0.0), default=0.0, metavar="LAMBDA",
                       help="Hopfield only: regularisation Λ of the joint correction (default 0, the paper's)")
-    comp.add_argument("--iterations", type=int, default=None, metavar="K",
+    comp.add_argument("--iterations", type=whole_number(1), default=None, metavar="K",
                       help="Newton-Raphson (default 2) / Hopfield (default 1) iterations")
     comp.set_defaults(func=_cmd_compensate)

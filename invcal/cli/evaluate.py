@@ -27,13 +27,13 @@ def _cmd_evaluate(args) -> int:
     from ..measure.measurements import read_measurements, read_pose_table
     from ..model.builtin import resolve_robot
 
-    if args.out:
+    if args.out is not None:
         check_output_dir(args.out)
     robot = resolve_robot(args.robot)
     if args.frame == "base" and args.identified is None:
         raise UsageError("--frame base needs --identified IDENTIFIED.toml: its [base] maps the targets into the "
                          "instrument frame the measurements are in; or give --frame instrument")
-    identified = load_identified(args.identified, robot) if args.identified else None
+    identified = load_identified(args.identified, robot, args.robot) if args.identified else None
     frame = require_frame(args.frame, identified, args.identified)
     targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
     meas = read_measurements(args.measurements, robot)
@@ -75,7 +75,7 @@ def _cmd_evaluate(args) -> int:
     else:
         lines += ["No pose was measured more than once: ISO 9283 repeatability (RP) needs repeated poses.", ""]
     text = "\n".join(lines)
-    if args.out:
+    if args.out is not None:
         out = Path(args.out)
         atomic_write_text(out / "evaluation.csv", rows_to_csv(rows))
         atomic_write_text(out / "iso9283.csv", rows_to_csv(poses))

@@ -6,7 +6,7 @@ import argparse
 
 import numpy as np
 
-from .common import UsageError, check_output_file
+from .common import UsageError, check_output_file, real_number, whole_number
 
 
 def _cmd_simulate(args) -> int:
@@ -36,6 +36,9 @@ def _cmd_simulate(args) -> int:
         setup_seed = args.seed if args.setup_seed is None else args.setup_seed
         config = tracker_setup(np.random.default_rng(np.random.SeedSequence([setup_seed, 7])), config)
     if args.geometric_only:
+        if args.repeat > 1:
+            raise UsageError("--repeat with --geometric-only: a noise-free robot measures every repetition "
+                             "identically, so ISO 9283 repeatability is not defined; drop one of them")
         config = config.geometric_only()
     area = CalibrationArea(scale=args.scale)
     settings = {"points": args.points, "scale": args.scale, "area": area.to_dict(), "simulation": config.to_dict(),
@@ -146,8 +149,9 @@ def _read_joint_columns(path, robot):
     outside = np.argwhere(finite & ((q < robot.lower) | (q > robot.upper)))
     if outside.size:
         r, j = outside[0]
+        lo, hi = np.degrees(robot.lower[j]), np.degrees(robot.upper[j])
         raise MeasurementFileError(f"{path}, row {r + 1} (line {r + 2}), column q{j + 1}_rad: joint value "
-                                   f"{np.degrees(q[r, j]):.6g} deg is outside the limits")
+                                   f"{q[r, j]:.6g} rad is outside the limits [{lo:.6g}, {hi:.6g}] deg")
     return q, tuple(ids)
 
 
@@ -166,23 +170,23 @@ def register(sub) -> None:
         "  invcal simulate --out after.csv --joints corrected.csv --repeat 5 --seed 2",
     )
     simulate.add_argument("--out", required=True, metavar="FILE.csv", help="measurement file to write")
-    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    simulate.add_argument("--seed", type=whole_number(0), default=0, help="random seed (default 0)")
     simulate.add_argument("--points", default="grid", metavar="grid|random:N",
                           help="the 3x4x3x2x2x2 grid (default) or N random poses in the area")
-    simulate.add_argument("--scale", type=float, default=1.0, help="scale of the calibration area (default 1)")
+    simulate.add_argument("--scale", type=real_number(positive=True, maximum=100.0), default=1.0, help="scale of the calibration area (default 1)")
     simulate.add_argument("--geometric-only", action="store_true",
                           help="true robot with Table 2 errors only: no compliance, transmission error or noise")
     simulate.add_argument("--joints", metavar="FILE.csv",
                           help="measure at the joint values q1_rad ... of this file (e.g. invcal compensate's "
                           "output) instead of the calibration area")
-    simulate.add_argument("--repeat", type=int, default=1,
+    simulate.add_argument("--repeat", type=whole_number(1), default=1,
                           help="move to and measure every pose this many times (ISO 9283 repeatability)")
     simulate.add_argument("--instrument", choices=("cmm", "tracker"), default="cmm",
                           help="cmm: full poses of a cube on the flange in the robot base frame (the paper's); "
                                "tracker: positions only of a reflector 50-150 mm off the flange, in the frame of a "
                                "tracker standing 2-4 m away at a random orientation (10 um + 6 um/m noise); the JSON "
                                "beside the file records the true set-up")
-    simulate.add_argument("--setup-seed", type=int, default=None,
+    simulate.add_argument("--setup-seed", type=whole_number(0), default=None,
                           help="tracker only: seed of the set-up (where the tracker stands, where the reflector "
                                "sits; default --seed); give the calibration's to measure again in the same set-up")
     simulate.set_defaults(func=_cmd_simulate)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import UsageError, check_output_dir
+from .common import UsageError, check_output_dir, whole_number
 
 
 def _cmd_reproduce(args) -> int:
@@ -43,7 +43,7 @@ def register(sub) -> None:
         epilog="examples:\n  invcal reproduce\n  invcal reproduce --out /tmp/results --seed 7",
     )
     rep.add_argument("--out", default="results", metavar="DIR", help="output directory (default results/)")
-    rep.add_argument("--seed", type=int, default=1996, help="random seed (default 1996)")
+    rep.add_argument("--seed", type=whole_number(0), default=1996, help="random seed (default 1996)")
     rep.add_argument("--quick", action="store_true", help="reduced sizes (for tests; not the numbers to quote)")
     rep.set_defaults(func=_cmd_reproduce)
 
@@ -61,9 +61,9 @@ def register(sub) -> None:
                        help="weights: Q (balance L) and Λ of the Hopfield network; workspace: the area's size and "
                             "the training poses; noise: measurement noise and the non-geometric errors")
     sweep.add_argument("--out", default="results", metavar="DIR", help="output directory (default results/)")
-    sweep.add_argument("--workers", type=int, default=None, help="local process-pool size (default: CPU count)")
+    sweep.add_argument("--workers", type=whole_number(1), default=None, help="local process-pool size (default: CPU count)")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="a dask.distributed scheduler address; the points run on its workers")
-    sweep.add_argument("--seed", type=int, default=1996, help="random seed (default 1996)")
+    sweep.add_argument("--seed", type=whole_number(0), default=1996, help="random seed (default 1996)")
     sweep.add_argument("--quick", action="store_true", help="a reduced point list (tests)")
     sweep.set_defaults(func=_cmd_sweep)

@@ -98,6 +98,24 @@ def weight_gradient(W, Xa, t, unit=None):
     return (err * others) @ Xa / Xa.shape[0], others
 
 
+def _array(data, key, ndim=None, shape=None, positive=False):
+    """``data[key]`` as a finite float array of the given shape, or ``ValueError`` naming the key."""
+    if key not in data:
+        raise ValueError(f"key {key!r}: missing")
+    try:
+        a = np.array(data[key], dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"key {key!r}: not an array of numbers") from None
+    if (ndim is not None and a.ndim != ndim) or (shape is not None and a.shape != shape):
+        want = shape if shape is not None else f"{ndim} dimensions"
+        raise ValueError(f"key {key!r}: shape {a.shape}, expected {want}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"key {key!r}: not finite")
+    if positive and not np.all(a > 0):
+        raise ValueError(f"key {key!r}: every entry must be positive")
+    return a
+
+
 class PiSigma(Compensator):
     """Six pi-sigma networks mapping nominal joint values to joint corrections.
 
@@ -318,7 +336,8 @@ class PiSigma(Compensator):
 
     def compensate(self, T_desired, q0) -> CompensationResult:
         T_desired, q0 = check_inputs(T_desired, q0, self.input_mean_.size)
-        dq = self.predict(q0)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is a "not_finite" row, said in its status
+            dq = self.predict(q0)
         return CompensationResult.build(self.name, q0, dq, np.full(q0.shape[:-1], "ok"), np.zeros(q0.shape[:-1], int))
 
     # ------------------------------------------------------------ save/load
@@ -351,11 +370,34 @@ class PiSigma(Compensator):
 
     @classmethod
     def from_dict(cls, data: dict) -> "PiSigma":
-        """Networks from the dict of :meth:`to_dict`."""
-        net = cls(**data["hyper_parameters"])
-        net.input_centre_ = np.array(data["input_centre_rad"], dtype=float)
-        net.input_mean_ = np.array(data["input_mean"], dtype=float)
-        net.input_scale_ = np.array(data["input_scale"], dtype=float)
-        net.output_scale_ = np.array(data["output_scale_rad"], dtype=float)
-        net.weights_ = np.array(data["weights"], dtype=float)
+        """Networks from the dict of :meth:`to_dict`, every key checked.
+
+        Raises
+        ------
+        ValueError
+            Naming the key that is missing, of the wrong kind or shape, not
+            finite, or (scales) not positive.
+        """
+        if not isinstance(data, dict):
+            raise ValueError("the network must be a JSON object")
+        hp = data.get("hyper_parameters")
+        known = {"hidden", "training", "epochs", "learning_rate", "seed", "ridge"}
+        if not isinstance(hp, dict) or set(hp) - known:
+            extra = sorted(set(hp) - known) if isinstance(hp, dict) else []
+            raise ValueError("key 'hyper_parameters': " + (f"unknown key {extra[0]!r}" if extra else
+                                                            "missing or not an object"))
+        if hp.get("training", "lms") not in ("lms", "lm"):
+            raise ValueError(f"key 'hyper_parameters.training': 'lms' or 'lm', got {hp.get('training')!r}")
+        W = _array(data, "weights", ndim=3)
+        m, K, d1 = W.shape
+        if K < 1 or d1 < 2 or m < 1:
+            raise ValueError(f"key 'weights': shape {W.shape} is not (outputs, units, joints + 1)")
+        if "hidden" in hp and hp["hidden"] != K:
+            raise ValueError(f"key 'hyper_parameters.hidden': {hp['hidden']!r}, but 'weights' has {K} units")
+        net = cls(**hp)
+        net.input_centre_ = _array(data, "input_centre_rad", shape=(d1 - 1,))
+        net.input_mean_ = _array(data, "input_mean", shape=(d1 - 1,))
+        net.input_scale_ = _array(data, "input_scale", shape=(d1 - 1,), positive=True)
+        net.output_scale_ = _array(data, "output_scale_rad", shape=(m,), positive=True)
+        net.weights_ = W
         return net

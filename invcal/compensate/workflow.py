@@ -115,7 +115,17 @@ def load_compensator(path, method, identified_path, n):
     if doc.get("identified_sha256") != file_digest(identified_path):
         raise WorkflowError(f"{path}: key 'identified_sha256': fitted with another identified model than "
                             f"{identified_path}")
-    return PiSigma.from_dict(doc["network"])
+    if "network" not in doc:
+        raise WorkflowError(f"{path}: key 'network': missing")
+    try:
+        net = PiSigma.from_dict(doc["network"])
+    except ValueError as exc:
+        raise WorkflowError(f"{path}: key 'network': {exc}") from None
+    if net.input_mean_.size != n:
+        raise WorkflowError(f"{path}: key 'network': {net.input_mean_.size} inputs, the robot has {n} joints")
+    if net.weights_.shape[0] != n:
+        raise WorkflowError(f"{path}: key 'network': {net.weights_.shape[0]} outputs, the robot has {n} joints")
+    return net
 
 
 def compensator(method, nominal, identified, network=None, balance=500.0, lam=0.0, iterations=None):

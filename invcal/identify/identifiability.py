@@ -1,4 +1,4 @@
-"""Identifiability of D-H errors from a set of measured configurations.
+"""Identifiability of D-H errors from a set of measured configurations, and which parameters to identify.
 
 The stacked, weighted identification Jacobian ``A`` (``6 M x 4 n``: rows
 ``Q^(1/2) G(q_l)``, :meth:`invcal.DHRobot.identification_jacobian`) decides
@@ -14,6 +14,24 @@ Observability indices of the scaled singular values ``σ_1 >= ... >= σ_L``
 * ``O2 = σ_L / σ_1``, the inverse condition number (Driels & Pathre 1990);
 * ``O3 = σ_L``, the minimum singular value (Nahvi, Hollerbach & Hayward 1994);
 * ``O4 = σ_L^2 / σ_1``, the noise amplification index (Nahvi & Hollerbach 1996).
+
+**The convention for redundant parameters** (:func:`select_free`). Where
+several parameters do the same thing (the base's ``z`` and ``Δd1``, the
+base's yaw and ``Δθ1``, the tool frame or point and the last link's
+parameters; ``Δd2`` and ``Δd3`` of parallel axes), the one that comes
+*later* in a fixed priority order is held at nominal (zero error): first
+the base frame's six errors, then the tool's (six for a frame, three for a
+point), then the D-H errors link by link from the base, each link in the
+layout order ``(Δa, Δd or Δβ, Δα, Δθ)``. A candidate is kept if its unit
+column is not, to a relative ``RANK_TOL``, a combination of the columns
+kept before it (a Gram-Schmidt sweep in that order, not QR's pivoting, so
+the choice does not depend on the row order or the noise). With the base
+and tool identified this holds ``Δd1``, ``Δθ1`` and the last link's four
+errors at nominal: the identified base is the frame in which the nominal
+first link is exact, the identified tool is expressed in the nominal last
+link's frame. The choice is made on the redundancy structure alone, from
+configurations spread over the joint limits (:func:`generic_configurations`),
+and the measurements are then required to determine the chosen set.
 """
 
 from __future__ import annotations
@@ -21,12 +39,43 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import qr
 
-#: Singular values below this fraction of the largest count as zero: exact
-#: redundancies come out at ~1e-16 relative, weakly identifiable parameters
-#: of real robots at 1e-5 and above.
-RANK_TOL = 1e-10
+from ..model.parameters import is_length
+
+#: Relative rank tolerance, on the column-scaled stacked Jacobian: a singular
+#: value below ``RANK_TOL`` times the largest counts as zero, and so does a
+#: unit column whose part orthogonal to the columns kept before it is shorter
+#: than ``RANK_TOL``. Exact redundancies come out at 1e-17 to 1e-14 (rounding),
+#: the weakest genuinely identifiable parameters of the Puma 560 in the paper's
+#: small calibration area at 1e-2 (the tracker's Δθ5, Δα5): 1e-8 sits six
+#: orders of magnitude above the one and six below the other, so neither noise
+#: nor row order nor the platform's rounding can move a parameter across it.
+RANK_TOL = 1e-8
+#: A parameter "has no effect" when its column, per variable scale (1 mm or
+#: 1 mrad), is shorter than this fraction of the longest such column: a tool's
+#: rotation when only a point is measured comes out at exactly 0, every real
+#: parameter of an arm at 1e-3 and more.
+EFFECT_TOL = 1e-8
+#: Variable scales: a scaled variable of 1 is 1 mm or 1 mrad (the scales of
+#: the solver's variables, of "moved by more than 5 scales", and of ``EFFECT_TOL``).
+LENGTH_SCALE_MM = 1.0
+ANGLE_SCALE_RAD = 1e-3
+#: A joint whose commanded values spread (max - min) less than this fraction
+#: of its range (limits, at most one turn) is "not excited": the parameters
+#: only its motion tells apart from its neighbours' enter the data through
+#: columns that differ from the neighbours' by about the spread (rad), so
+#: below 1e-3 of the range their noise amplification is 1e3 and more times
+#: the others' (µm of noise become mm of parameter), while any calibration
+#: moves every joint over a good part of its range (the paper's area: the
+#: least-moved Puma joint spans 0.47 rad, 8 % of its range).
+UNEXCITED_FRACTION = 1e-3
+#: ... and never less than this (rad): the jitter of an encoder reading of a joint held still.
+UNEXCITED_FLOOR_RAD = 1e-6
+
+
+def parameter_scales(robot, frames=False) -> np.ndarray:
+    """``(4 n [+ 12],)`` variable scales: :data:`LENGTH_SCALE_MM` for lengths, :data:`ANGLE_SCALE_RAD` for angles."""
+    return np.where(is_length(robot.n, robot.hayati, frames), LENGTH_SCALE_MM, ANGLE_SCALE_RAD)
 
 
 def weighted_stack(robot, q, weights_diag, frames=False) -> np.ndarray:
@@ -56,8 +105,9 @@ class Identifiability:
         ``"0.707 dd2_mm - 0.707 dd3_mm"`` (coefficients of the scaled
         parameters, terms below 0.05 omitted).
     reduced : ndarray of bool
-        Over ``names``: an identifiable subset of ``rank`` parameters, chosen
-        by QR with column pivoting (the columns QR picks first are kept).
+        Over ``names``: an identifiable subset, chosen by the convention of
+        the module docstring (base, tool, then link by link; each kept unless
+        a combination of those kept before it) unless given.
     absorbed : list of str
         For each parameter left out of ``reduced``, the kept parameters that
         do what it does: ``"dd1_mm = +1 dbase_z_mm"`` says that a Δd1 moves
@@ -85,13 +135,63 @@ class Identifiability:
             "condition_number": self.condition_number,
             "O1": self.O1, "O2": self.O2, "O3": self.O3, "O4": self.O4,
             "unidentifiable": self.null_space,
-            "dropped_by_qr": [n for n, keep in zip(self.names, self.reduced) if not keep],
+            "held_at_nominal": [n for n, keep in zip(self.names, self.reduced) if not keep],
             "absorbed": self.absorbed,
         }
 
 
-def analyse(A, names, configurations: int) -> Identifiability:
-    """Identifiability of the columns of ``A`` (already weighted), named ``names``."""
+def convention_order(names) -> np.ndarray:
+    """Indices of ``names`` in the convention's priority: base errors, tool errors, then the D-H errors in layout order."""
+    names = list(names)
+    frames = [k for k, n in enumerate(names) if n.startswith("dbase_")] + \
+             [k for k, n in enumerate(names) if n.startswith("dtool_")]
+    rest = [k for k in range(len(names)) if k not in set(frames)]
+    return np.array(frames + rest, dtype=int)
+
+
+def keep_in_order(A, order, tol=RANK_TOL):
+    """Greedy selection: each column of ``A``, in ``order``, is kept unless it depends on those kept before it.
+
+    Parameters
+    ----------
+    A : ndarray, shape (rows, L)
+        Columns of nonzero length (their scale does not matter: each is
+        judged by the part of its unit column orthogonal to the kept ones).
+    order : array_like of int
+        The priority.
+    tol : float
+        Relative: a unit column with an orthogonal part shorter than ``tol`` is dropped.
+
+    Returns
+    -------
+    keep : ndarray of bool, shape (L,)
+    ratio : ndarray, shape (L,)
+        Length of each unit column's part orthogonal to the columns kept before it.
+    """
+    A = np.asarray(A, dtype=float)
+    U = A / np.linalg.norm(A, axis=0)
+    basis = np.zeros((A.shape[0], 0))
+    keep = np.zeros(A.shape[1], dtype=bool)
+    ratio = np.zeros(A.shape[1])
+    for j in order:
+        v = U[:, j].copy()
+        for _ in range(2):  # Gram-Schmidt, twice: orthogonal to rounding
+            v -= basis @ (basis.T @ v)
+        r = float(np.linalg.norm(v))
+        ratio[j] = r
+        if r > tol:
+            keep[j] = True
+            basis = np.column_stack([basis, v / r])
+    return keep, ratio
+
+
+def analyse(A, names, configurations: int, keep=None) -> Identifiability:
+    """Identifiability of the columns of ``A`` (already weighted), named ``names``.
+
+    ``keep`` (bool over ``names``) is the identifiable subset to report what
+    absorbs what against; default the convention's (:func:`convention_order`,
+    :func:`keep_in_order`) on ``A`` itself.
+    """
     norms = np.linalg.norm(A, axis=0)
     if np.any(norms == 0):
         zero = [n for n, v in zip(names, norms) if v == 0]
@@ -99,8 +199,8 @@ def analyse(A, names, configurations: int) -> Identifiability:
     As = A / norms
     _, s, Vt = np.linalg.svd(As, full_matrices=False)
     rank = int(np.sum(s > RANK_TOL * s[0]))
-    L = s.size
-    cond = s[0] / s[-1] if s[-1] > RANK_TOL * s[0] else np.inf
+    L = norms.size
+    cond = s[0] / s[-1] if s.size == L and s[-1] > RANK_TOL * s[0] else np.inf
     with np.errstate(divide="ignore"):
         O1 = float(np.exp(np.mean(np.log(s)))) / np.sqrt(configurations)
     null = []
@@ -108,9 +208,10 @@ def analyse(A, names, configurations: int) -> Identifiability:
         v = v if v[np.argmax(np.abs(v))] > 0 else -v
         terms = [(c, n) for c, n in zip(v, names) if abs(c) >= 0.05]
         null.append(" ".join(f"{'-' if c < 0 else '+'} {abs(c):.3f} {n}" for c, n in terms).lstrip("+ "))
-    _, _, piv = qr(As, mode="economic", pivoting=True)
-    reduced = np.zeros(L, dtype=bool)
-    reduced[piv[:rank]] = True
+    if keep is None:
+        reduced, _ = keep_in_order(A, convention_order(names))
+    else:
+        reduced = np.asarray(keep, dtype=bool).copy()
     kept = np.flatnonzero(reduced)
     absorbed = []
     for j in np.flatnonzero(~reduced):
@@ -118,8 +219,9 @@ def analyse(A, names, configurations: int) -> Identifiability:
         share = np.abs(c) * norms[kept] / norms[j]  # each term's part of the column, scale-free
         terms = [f"{c[k]:+.4g} {names[kept[k]]}" for k in np.argsort(-share) if share[k] >= 0.05]
         absorbed.append(f"{names[j]} = {' '.join(terms) or '0'}")
-    return Identifiability(list(names), s, rank, float(cond), float(O1), float(s[-1] / s[0]), float(s[-1]),
-                           float(s[-1] ** 2 / s[0]), null, reduced, absorbed)
+    sL = float(s[-1]) if s.size == L else 0.0
+    return Identifiability(list(names), s, rank, float(cond), float(O1), sL / float(s[0]), sL,
+                           sL ** 2 / float(s[0]), null, reduced, absorbed)
 
 
 def identifiability(robot, q, weights_diag, free=None, frames=False) -> Identifiability:
@@ -149,48 +251,177 @@ def identifiability(robot, q, weights_diag, free=None, frames=False) -> Identifi
 
 
 @dataclass(frozen=True)
+class UnexcitedJoint:
+    """A joint that does not move in the measurements.
+
+    Attributes
+    ----------
+    joint : int
+        1-based.
+    spread_rad : float
+        ``max - min`` of its commanded values.
+    tolerance_rad : float
+        The spread below which it counts as not moving (:data:`UNEXCITED_FRACTION`).
+    value_rad : float
+        The mean of its commanded values, where the identified model holds.
+    """
+
+    joint: int
+    spread_rad: float
+    tolerance_rad: float
+    value_rad: float
+
+    def __str__(self):
+        return (f"joint {self.joint} (q{self.joint} spread {self.spread_rad:.3g} rad, below "
+                f"{self.tolerance_rad:.3g} rad = {UNEXCITED_FRACTION:g} of its range)")
+
+
+def unexcited_joints(robot, q) -> list:
+    """The joints whose commanded values in ``q`` ``(M, n)`` (rad) hardly move (:data:`UNEXCITED_FRACTION`)."""
+    q = np.asarray(q, dtype=float)
+    span = np.minimum(np.asarray(robot.upper) - np.asarray(robot.lower), 2 * np.pi)
+    tol = np.maximum(UNEXCITED_FRACTION * span, UNEXCITED_FLOOR_RAD)
+    spread = np.ptp(q, axis=0) if q.shape[0] else np.zeros(robot.n)
+    return [UnexcitedJoint(j + 1, float(spread[j]), float(tol[j]), float(q[:, j].mean()) if q.shape[0] else 0.0)
+            for j in range(robot.n) if spread[j] < tol[j]]
+
+
+def generic_configurations(robot, count=None, hold=None) -> np.ndarray:
+    """``(count, n)`` configurations drawn uniformly within the joint limits (one turn where unlimited), seed 0.
+
+    They decide the redundancy *structure* (what duplicates what for any
+    data), independently of a measurement file's rows. ``hold`` ``{joint
+    index (0-based): value (rad)}`` fixes joints, as measurements in which
+    they do not move. Default ``count``: ``max(100, 3 L)`` for the ``L =
+    4 n + 12`` parameters.
+    """
+    count = count or max(100, 3 * (4 * robot.n + 12))
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    upper = np.minimum(upper, lower + 2 * np.pi)
+    q = np.random.default_rng(0).uniform(lower, upper, (count, robot.n))
+    for j, value in (hold or {}).items():
+        q[:, j] = value
+    return q
+
+
+@dataclass(frozen=True)
 class Selection:
     """What :func:`select_free` chose, and why.
 
     Attributes
     ----------
     free : ndarray of bool, shape (4 n [+ 12],)
-        The parameters to identify.
+        The parameters to identify (the convention's, module docstring).
     info : Identifiability
-        The analysis of the allowed parameters that have an effect.
+        The analysis, on the measurements, of the allowed parameters that
+        have an effect (null space, what absorbs what against ``free``).
     no_effect : list of str
         Allowed parameters that move no measured quantity at all.
     dropped : list of str
-        Allowed parameters left out: ``no_effect`` and those QR drops
-        because a combination of the others does what they do (``info.null_space``).
+        Allowed parameters left out (held at nominal): ``no_effect``,
+        ``redundant`` and ``unexcited_held``.
+    redundant : list of str
+        Held at nominal by the convention: a parameter earlier in the
+        priority does what they do.
+    unexcited : list of UnexcitedJoint
+        Joints that do not move in the measurements.
+    unexcited_held : list of str
+        Parameters held at nominal because only an unexcited joint's motion
+        would tell them from the others (the identified model then holds at
+        that joint's value only).
+    free_info : Identifiability or None
+        The measurements' analysis of ``free`` (its condition number is the
+        identification's); ``None`` when a free parameter moves nothing in
+        the measurements (named in ``undetermined``).
+    undetermined : list of str
+        What the measurements cannot determine among ``free``: combinations
+        (null space), or parameters with no effect on these measurements;
+        empty when they determine all of them.
     """
 
     free: np.ndarray
     info: Identifiability
     no_effect: list
     dropped: list
+    redundant: list = field(default_factory=list)
+    unexcited: list = field(default_factory=list)
+    unexcited_held: list = field(default_factory=list)
+    free_info: Identifiability = None
+    undetermined: list = field(default_factory=list)
+
+
+def structural_free(robot, weights_diag, frames=False, allowed=None, hold=None):
+    """The convention's choice on the redundancy structure alone, whatever the measurements.
+
+    Returns ``(effect, free)``, bool over ``robot.error_names(frames)``:
+    which parameters move anything measured (:data:`EFFECT_TOL`), and the
+    convention's free set among ``allowed`` (module docstring), both judged
+    on :func:`generic_configurations` (``hold``: joints fixed there).
+    """
+    allowed = np.ones(len(robot.error_names(frames)), dtype=bool) if allowed is None else np.asarray(allowed, bool)
+    A = weighted_stack(robot, generic_configurations(robot, hold=hold), weights_diag, frames)
+    scaled = np.linalg.norm(A, axis=0) * parameter_scales(robot, frames)
+    effect = scaled > EFFECT_TOL * (scaled.max() if scaled.size else 0.0)
+    use = allowed & effect
+    free = np.zeros(A.shape[1], dtype=bool)
+    if use.any():
+        keep, _ = keep_in_order(A[:, use], convention_order([n for n, u in zip(robot.error_names(frames), use) if u]))
+        free[np.flatnonzero(use)[keep]] = True
+    return effect, free
 
 
 def select_free(robot, q, weights_diag, frames=False, allowed=None) -> Selection:
-    """The identifiable subset of ``allowed`` parameters, with the redundancies named.
+    """The parameters to identify by the convention (module docstring), and whether the measurements determine them.
 
     Parameters with no effect on the weighted measurements (a tool's rotation
-    when only a point is measured, say) are left out first; of the rest, QR
-    with column pivoting keeps a full-rank subset and the null space of the
-    whole names the combinations the data cannot separate (e.g.
+    when only a point is measured, say) are left out first; of the rest, the
+    convention keeps, in its priority order, each parameter that is not a
+    combination of those kept before it, judged on configurations spread
+    over the joint limits with the joints that do not move in ``q`` held at
+    their value. ``q`` then decides whether the measurements determine the
+    chosen set (``undetermined``), and the null space of all the allowed
+    parameters names the combinations the data cannot separate (e.g.
     ``0.707 dd1_mm - 0.707 dbase_z_mm``: the base's height and the first
     link's offset).
+
+    Parameters
+    ----------
+    robot : DHRobot
+        The start model (its base and tool frames are used).
+    q : array_like, shape (M, n)
+        The measured configurations (rad).
+    weights_diag : array_like, shape (6,)
+    frames : bool
+    allowed : array_like of bool, shape (4 n [+ 12],), optional
     """
-    A = weighted_stack(robot, q, weights_diag, frames)
+    q = np.asarray(q, dtype=float)
     names = robot.error_names(frames)
-    allowed = np.ones(A.shape[1], dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool).copy()
-    norms = np.linalg.norm(A, axis=0)
-    scale = norms.max() if norms.size else 0.0
-    effect = norms > RANK_TOL * scale
+    L = len(names)
+    allowed = np.ones(L, dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool).copy()
+    unexcited = unexcited_joints(robot, q)
+    effect, free_all = structural_free(robot, weights_diag, frames, allowed)
+    if unexcited:
+        _, free = structural_free(robot, weights_diag, frames, allowed, {u.joint - 1: u.value_rad for u in unexcited})
+        free &= free_all
+    else:
+        free = free_all
     no_effect = [n for n, a, e in zip(names, allowed, effect) if a and not e]
-    use = allowed & effect
-    info = analyse(A[:, use], [n for n, u in zip(names, use) if u], np.asarray(q).shape[0])
-    free = np.zeros(A.shape[1], dtype=bool)
-    free[np.flatnonzero(use)[info.reduced]] = True
+    redundant = [n for n, a, e, f in zip(names, allowed, effect, free_all) if a and e and not f]
+    unexcited_held = [n for n, f0, f in zip(names, free_all, free) if f0 and not f]
     dropped = [n for n, a, f in zip(names, allowed, free) if a and not f]
-    return Selection(free, info, no_effect, dropped)
+
+    A = weighted_stack(robot, q, weights_diag, frames)
+    norms = np.linalg.norm(A, axis=0)
+    scaled = norms * parameter_scales(robot, frames)
+    moves = scaled > EFFECT_TOL * (scaled.max() if scaled.size else 0.0)
+    use = allowed & effect & moves
+    info = analyse(A[:, use], [n for n, u in zip(names, use) if u], q.shape[0], keep=free[use])
+    silent = [n for n, f, m in zip(names, free, moves) if f and not m]
+    free_info = None
+    if silent:
+        undetermined = [f"{n} (no effect on these measurements)" for n in silent]
+    else:
+        free_info = analyse(A[:, free], [n for n, f in zip(names, free) if f], q.shape[0], keep=np.ones(free.sum(), bool))
+        undetermined = list(free_info.null_space)
+    return Selection(free, info, no_effect, dropped, redundant, unexcited, unexcited_held, free_info, undetermined)

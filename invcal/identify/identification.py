@@ -13,10 +13,18 @@ With ``frames=True`` the errors of the robot's base frame (6) and of the
 measured tool point (3) or frame (6) are identified too. The start comes
 from :func:`invcal.measure.registration.register`, a closed-form rigid registration
 of the nominal model onto the measurements, so the base may be anywhere
-(a tracker's frame); the identifiability analysis then chooses the free
-parameters and names what the base and tool absorb (``Δd1`` with the base's
-``z``, ``Δθ1`` with its yaw, the last link's parameters with the tool). A
-free set the measurements cannot determine is refused, never "identified".
+(a tracker's frame). The free parameters follow one written convention
+(:func:`invcal.identify.identifiability.select_free`): of parameters that
+do the same thing, the base's and tool's are identified and the D-H errors
+that duplicate them are held at nominal (``Δd1`` and ``Δθ1``, duplicated by
+the base's ``z`` and yaw; the last link's four, by the tool), so the
+identified base is the frame in which the nominal first link is exact, for
+any row order, noise and platform. What the measurements cannot determine
+is refused before solving (:class:`NotIdentifiableError`, an
+:class:`~invcal.errors.InputError`), never "identified"; so are too few
+measurements (:class:`TooFewMeasurementsError`). A joint that does not move
+in the data has the parameters only its motion would separate held at
+nominal too, and says so (``extra["unexcited"]``).
 
 Three solvers:
 
@@ -32,6 +40,10 @@ Three solvers:
 
 from __future__ import annotations
 
+import io
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -39,16 +51,50 @@ import casadi as ca
 import numpy as np
 import scipy.optimize
 
-from ..measure.registration import register
+from ..errors import InputError
+from ..measure.registration import RegistrationError, register
 from ..model import symbolic
-from ..model.parameters import N_COLUMNS, N_FRAME, is_length
+from ..model.parameters import N_COLUMNS, N_FRAME
 from ..model.pose import pose_error
 from ..model.robot import DHRobot
-from .identifiability import identifiability, select_free, weighted_stack
+from .identifiability import (  # the scales are re-exported: they were defined here
+    ANGLE_SCALE_RAD,  # noqa: F401
+    LENGTH_SCALE_MM,
+    RANK_TOL,
+    identifiability,
+    parameter_scales,
+    select_free,
+    structural_free,
+    weighted_stack,
+)
 
-#: Variable scales: a scaled variable of 1 is 1 mm or 1 mrad.
-LENGTH_SCALE_MM = 1.0
-ANGLE_SCALE_RAD = 1e-3
+#: Warn when the free set's condition number (column-scaled Jacobian at the identified model) exceeds this.
+WARN_CONDITION = 1e3
+#: Warn when a parameter moves more than this many variable scales (1 mm, 1 mrad) from the start.
+WARN_MOVE_SCALES = 5.0
+#: Warn when the tool point moves more than this (mm) from its start (and from the robot file's [tool]).
+WARN_TOOL_MOVE_MM = 20.0
+#: The registration's convergence test (tool-point step, mm) and its cap on the alternating iterations.
+REGISTRATION_TOL_MM = 1e-9
+REGISTRATION_MAX_ITER = 200
+
+
+class IdentificationInputError(InputError):
+    """Measurements or options that cannot give an identification; one line naming the file."""
+
+
+class TooFewMeasurementsError(IdentificationInputError):
+    """Fewer measured coordinates than the free parameters need."""
+
+
+class NotIdentifiableError(IdentificationInputError):
+    """The measurements cannot determine the free parameters (named with the combinations)."""
+
+
+#: BFGS that stops on "precision loss" (its line search meets rounding) counts as converged only when the
+#: largest gradient entry of the objective (mm^2 per scaled variable: 1 mm, 1 mrad) is at most this: a step of
+#: 1 um or 1 urad would then change the objective by at most 1e-9 mm^2, below its rounding for these sizes.
+BFGS_PRECISION_GTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -72,11 +118,6 @@ class PoseWeights:
 
 
 PAPER_WEIGHTS = PoseWeights(1.0)
-
-
-def parameter_scales(robot: DHRobot, frames=False) -> np.ndarray:
-    """``(4 n [+ 12],)`` variable scales: 1 mm for lengths, 1 mrad for angles."""
-    return np.where(is_length(robot.n, robot.hayati, frames), LENGTH_SCALE_MM, ANGLE_SCALE_RAD)
 
 
 @dataclass
@@ -106,6 +147,12 @@ class IdentificationResult:
         ``pose_error(measured, model)`` before and after (mm, rad).
     message : str
         Details, e.g. the rank found by the linear method.
+    extra : dict
+        :func:`identify`: ``registration`` (the start), ``as_given`` (errors
+        of the nominal model as given, before registration), ``dropped`` /
+        ``redundant`` / ``no_effect`` / ``unexcited`` / ``unexcited_held``
+        (what was held at nominal and why), ``condition_number`` (of the
+        free set at the identified model), ``warnings`` (one line each).
     """
 
     method: str
@@ -205,12 +252,16 @@ class _Problem:
 def _check_inputs(model, meas):
     q, T = np.asarray(meas.q, float), np.asarray(meas.T, float)
     if q.ndim != 2 or q.shape[1] != model.n:
-        raise ValueError(f"measurements have {q.shape[-1]} joints, the robot {model.n}")
+        raise IdentificationInputError(f"{_source(meas)}: measurements have {q.shape[-1]} joints, the robot {model.n}")
     return q, T
 
 
+def _source(meas):
+    return getattr(meas, "source", "") or "measurements"
+
+
 def _result(method, model, meas, w, free, delta, success, status, iterations, seconds, message="", extra=None):
-    q, T = _check_inputs(model, meas)
+    _check_inputs(model, meas)
     extra = dict(extra or {})
     info = extra.pop("identifiability", None)
     delta = np.asarray(delta, dtype=float).ravel()
@@ -233,20 +284,137 @@ def _checked(result, q, w, frames):
     the axes are no longer parallel; identifiability is judged there. Where
     it is deficient the solver's answer is one point of a continuum: it is
     reported as ``"not identifiable"``, with the combinations, not as success.
+    The free set's condition number there goes to ``extra["condition_number"]``.
     """
-    if not result.extra.get("check_at_solution"):
-        return result
-    info = identifiability(result.robot, q, w, result.free, frames)
-    if info.rank < int(result.free.sum()):
-        result.success = False
-        result.message = (f"solver: {result.status}; rank {info.rank} of {int(result.free.sum())} at the solution: "
-                          "the measurements cannot separate " + "; ".join(info.null_space))
-        result.status = "not identifiable"
+    try:
+        info = identifiability(result.robot, q, w, result.free, frames)
+    except ValueError as exc:  # a free parameter with no effect at all at the solution
+        info = None
+        reason = str(exc)
+    if info is not None:
+        result.extra["condition_number"] = info.condition_number
+        if info.rank == int(result.free.sum()):
+            return result
+        reason = (f"rank {info.rank} of {int(result.free.sum())} at the solution: the measurements cannot "
+                  "separate " + "; ".join(info.null_space))
+    result.message = f"solver: {result.status}; {reason}"
+    result.success = False
+    result.status = "not identifiable"
     return result
 
 
+class _InterruptWatch:
+    """Make a Ctrl-C (SIGINT) during a CasADi solve a ``KeyboardInterrupt`` again.
+
+    CasADi checks for Ctrl-C between IPOPT iterations (``PyErr_CheckSignals``),
+    turns the pending ``KeyboardInterrupt`` into its own C++ exception, prints
+    a warning and returns normally with status ``NonIpopt_Exception_Thrown``,
+    which would read as a solver failure. In the main thread (the only one
+    that receives signals) this records the SIGINT with its own handler
+    (which still raises, so CasADi still stops the solver), keeps CasADi's
+    warning off stderr, and raises ``KeyboardInterrupt`` after the solve
+    (where another SIGINT handler is installed, it recognises the interrupt
+    by CasADi's warning instead). Elsewhere it does nothing.
+    """
+
+    def __enter__(self):
+        self.interrupted = False
+        self.active = threading.current_thread() is threading.main_thread()
+        self.handler = None
+        if self.active:
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                self.handler = signal.signal(signal.SIGINT, self._on_sigint)
+            self.stderr, self.buffer = sys.stderr, io.StringIO()
+            sys.stderr = self.buffer
+        return self
+
+    def _on_sigint(self, signum, frame):
+        self.interrupted = True
+        raise KeyboardInterrupt
+
+    def __exit__(self, exc_type, exc, tb):
+        if not self.active:
+            return False
+        if self.handler is not None:
+            signal.signal(signal.SIGINT, self.handler)
+        sys.stderr = self.stderr
+        text = self.buffer.getvalue()
+        if "KeyboardInterruptException" in text:
+            self.interrupted = True
+            text = "".join(line for line in text.splitlines(True) if "KeyboardInterruptException" not in line)
+        if text:
+            sys.stderr.write(text)
+        if self.interrupted and exc_type is None:
+            raise KeyboardInterrupt
+        return False
+
+
+def _enough(meas, count, per, p, kind):
+    """Refuse fewer measured coordinates than ``p`` free parameters need (more than ``p``)."""
+    if count * per <= p:
+        need = p // per + 1
+        raise TooFewMeasurementsError(
+            f"{_source(meas)}: {count} {kind} give {count * per} measured coordinates ({per} each); the {p} free "
+            f"parameters need more than {p}, at least {need} {kind} (a calibration uses several times more)")
+
+
+def _undetermined(selection, names):
+    """What the measurements cannot determine, in a few words: the combinations if few, else who is in them."""
+    p = int(selection.free.sum())
+    if selection.free_info is None:  # free parameters that move nothing in these measurements
+        return "; ".join(selection.undetermined)
+    head = f"rank {selection.free_info.rank} of {p}, relative tolerance {RANK_TOL:.0e} on the column-scaled Jacobian".replace("e-0", "e-")
+    combos = selection.undetermined
+    if len(combos) <= 2:
+        return f"{head}; they cannot separate {'; '.join(combos)}"
+    involved = [n for n in names if any(f" {n}" in f" {c}" for c in combos)]
+    return f"{head}; {len(combos)} combinations of {', '.join(involved)} are undetermined"
+
+
+def _as_given(model, meas, position_only):
+    """Mean errors of the nominal model as given (its own base and tool), before any registration."""
+    e = residuals_of(model, meas, position_only)
+    out = {"position_mm_mean": float(np.linalg.norm(e[:, :3], axis=1).mean())}
+    if not position_only:
+        out["orientation_deg_mean"] = float(np.degrees(np.linalg.norm(e[:, 3:], axis=1)).mean())
+    # the measurements are in the robot's base frame unless the file says where the base is ([base]); a
+    # position-only file (a tracker's) is in the instrument's frame, where the bare nominal model means nothing
+    out["meaningful"] = bool(not np.array_equal(model.base, np.eye(4)) or getattr(meas, "orientation", True))
+    return out
+
+
+def _warnings(result, start_tool, given_tool):
+    """One line per thing in a successful identification that deserves a look (condition, large moves)."""
+    out = []
+    cond = result.extra.get("condition_number")
+    p = int(result.free.sum())
+    if cond is not None and cond > WARN_CONDITION:
+        out.append(f"the {p} free parameters are poorly determined: condition number {cond:.3g} of the column-scaled "
+                   f"identification Jacobian (above {WARN_CONDITION:g}); measure poses that move every joint further")
+    model = result.model
+    frames = result.frame_errors is not None
+    names = model.error_names(frames)
+    scales = parameter_scales(model, frames)
+    full = np.concatenate([result.delta.ravel(), result.frame_errors if frames else []])
+    moved = [(nm, v, sc) for nm, v, sc, f in zip(names, full, scales, result.free) if f and abs(v) > WARN_MOVE_SCALES * sc]
+    if moved:
+        terms = ", ".join(f"{nm} {v / sc:+.3g} {'mm' if sc == LENGTH_SCALE_MM else 'mrad'}" for nm, v, sc in moved)
+        out.append(f"{len(moved)} parameters moved more than {WARN_MOVE_SCALES:g} variable scales (1 mm for lengths, "
+                   f"1 mrad for angles) from the start: {terms}; check that such errors are plausible for this robot "
+                   "(large moves the residuals do not need are parameters trading against each other)")
+    if frames and result.extra.get("tool") == "point":
+        tool = result.robot.tool[:3, 3]
+        for ref, what in ((start_tool, "its start (the registration)"), (given_tool, "the robot file's [tool]")):
+            if ref is not None and np.linalg.norm(tool - ref) > WARN_TOOL_MOVE_MM:
+                out.append(f"the tool point moved {np.linalg.norm(tool - ref):.1f} mm from {what} (more than "
+                           f"{WARN_TOOL_MOVE_MM:g} mm): a reflector is where it is mounted; a fit that moves it this "
+                           "far trades it against the robot's own errors, whatever the residuals say")
+    return out
+
+
 def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=None, method="ipopt",
-             tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True) -> IdentificationResult:
+             tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True,
+             progress=None) -> IdentificationResult:
     """Identify the D-H errors of ``model`` (and with ``frames`` its base and tool) from measurements.
 
     Parameters
@@ -262,8 +430,10 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         Position/orientation balance (orientation is unweighted for
         position-only measurements).
     free : array_like of bool, shape (4 n,) or (4 n + 12,), optional
-        Parameters to identify; the others stay at zero error. Default: an
-        identifiable subset chosen by :func:`invcal.identify.identifiability.select_free`.
+        Parameters to identify; the others stay at zero error. Default: the
+        convention's set (:func:`invcal.identify.identifiability.select_free`:
+        the base and tool first, the D-H errors that duplicate them held at
+        nominal), which the measurements must determine.
         A given set that the measurements do not determine is refused
         (``success=False``, status ``"not identifiable"``, the combinations
         named in ``message``).
@@ -283,61 +453,107 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     tol : float
         IPOPT ``tol`` (scaled NLP error) or BFGS ``gtol`` (gradient norm).
     max_iter : int
+    progress : callable, optional
+        Called with one line (what is solved for, how many parameters) when
+        every check has passed, just before the solve: a refusal comes
+        before it.
 
     Returns
     -------
     IdentificationResult
         ``model`` is the start (after registration); ``extra`` holds the
-        registration, the tool kind and the parameters left out and why.
+        registration, the tool kind, the parameters left out and why, the
+        free set's condition number and the warnings.
+
+    Raises
+    ------
+    TooFewMeasurementsError
+        Fewer measured coordinates (6 per pose, 3 per position) than the
+        free parameters need.
+    NotIdentifiableError
+        The measurements do not determine the convention's free set (named).
+    IdentificationInputError
+        Anything else the data or options cannot give, e.g. a registration
+        that fails (points on one line).
+    KeyboardInterrupt
+        Ctrl-C during the solve (never reported as a solver failure).
     """
     q, T = _check_inputs(model, meas)
     measured_orientation = getattr(meas, "orientation", True)
     tool = tool or ("frame" if measured_orientation else "point")
     if tool not in ("point", "frame"):
-        raise ValueError(f"tool must be 'point' or 'frame', got {tool!r}")
+        raise IdentificationInputError(f"tool must be 'point' or 'frame', got {tool!r}")
     # a point has no orientation: with a tool point only the measured positions are fitted
     position_only = not measured_orientation or (frames and tool == "point")
     if frames and position_only and tool == "frame":
-        raise ValueError(f"{getattr(meas, 'source', '') or 'measurements'}: position-only measurements cannot "
-                         "determine a tool frame's rotation; identify the tool as a point (tool='point')")
+        raise IdentificationInputError(f"{_source(meas)}: position-only measurements cannot determine a tool frame's "
+                                       "rotation; identify the tool as a point (tool='point')")
     w = weights.diagonal().copy()
     if position_only:
         w[3:] = 0.0
     n_dh = N_COLUMNS * model.n
+    M = q.shape[0]
+    per, kind = (3, "positions") if position_only else (6, "poses")
     extra = {"position_only": position_only, "tool": tool if frames else None}
+    allowed = np.ones(n_dh + (N_FRAME if frames else 0), dtype=bool)
+    if frames and tool == "point":
+        allowed[n_dh + 9 : n_dh + 12] = False  # the tool's rotation moves no point
+    if free is None:  # the count the convention gives the nominal model, before a registration that needs 3 poses
+        _enough(meas, M, per, int(structural_free(model, w, frames, allowed)[1].sum()), kind)
     start = model
+    given_tool = model.tool[:3, 3].copy() if not np.array_equal(model.tool, np.eye(4)) else None
     if frames and registration:
-        reg = register(model, q, T[:, :3, 3], None if (position_only or tool == "point") else T[:, :3, :3],
-                       tool_guess=model.tool[:3, 3] if model.has_frames else None)
+        try:
+            reg = register(model, q, T[:, :3, 3], None if (position_only or tool == "point") else T[:, :3, :3],
+                           tool_guess=model.tool[:3, 3] if model.has_frames else None,
+                           tol_mm=REGISTRATION_TOL_MM, max_iter=REGISTRATION_MAX_ITER)
+        except RegistrationError as exc:
+            raise IdentificationInputError(f"{_source(meas)}: registration of the nominal model onto the "
+                                           f"measurements failed: {exc}") from None
         tool_frame = reg.tool
         if tool == "point" and model.has_frames:
             tool_frame[:3, :3] = model.tool[:3, :3]
         start = model.with_frames(reg.base, tool_frame, tool_point=tool == "point")
-        extra["registration"] = {"rms_mm": reg.rms_mm, "iterations": reg.iterations, "converged": reg.converged}
+        extra["registration"] = {"rms_mm": reg.rms_mm, "iterations": reg.iterations, "converged": reg.converged,
+                                 "step_mm": reg.step_mm, "description": reg.describe()}
+        extra["as_given"] = _as_given(model, meas, position_only)
     if frames and not registration:
         start = model.with_frames(model.base, model.tool, tool_point=tool == "point")
-    allowed = np.ones(n_dh + (N_FRAME if frames else 0), dtype=bool)
-    if frames and tool == "point":
-        allowed[n_dh + 9 : n_dh + 12] = False  # the tool's rotation moves no point
     selection = select_free(start, q, w, frames, allowed)
     extra["identifiability"] = selection.info
     extra["unidentifiable"] = list(selection.info.null_space)
     extra["no_effect"] = list(selection.no_effect)
+    extra["redundant"] = list(selection.redundant)
+    extra["unexcited"] = [str(u) for u in selection.unexcited]
+    extra["unexcited_held"] = list(selection.unexcited_held)
+    names = start.error_names(frames)
     if free is None:
         free = selection.free
         extra["dropped"] = list(selection.dropped)
+        _enough(meas, M, per, int(free.sum()), kind)
+        if selection.undetermined:
+            raise NotIdentifiableError(f"{_source(meas)}: the {M} {kind} do not determine the {int(free.sum())} free "
+                                       f"parameters ({_undetermined(selection, names)}); measure more, and more "
+                                       "varied, poses")
+        extra["condition_number_start"] = selection.free_info.condition_number
     else:
         free = np.asarray(free, dtype=bool)
         if free.shape != allowed.shape:
-            raise ValueError(f"free must have {allowed.size} entries, got {free.shape}")
-        names = start.error_names(frames)
+            raise IdentificationInputError(f"free must have {allowed.size} entries, got {free.shape}")
         useless = [nm for nm, f, a in zip(names, free, allowed) if f and not a]
         if useless:
             return _result(method, start, meas, w, free, np.zeros(allowed.size), False, "not identifiable", 0, 0.0,
                            f"{', '.join(useless)} cannot be identified from {'positions' if position_only else 'poses'}"
                            f" of a tool {tool}", extra)
+        still = [nm for nm, f in zip(names, free) if f and nm in set(selection.unexcited_held)]
+        if still:
+            raise NotIdentifiableError(f"{_source(meas)}: {', '.join(extra['unexcited'])} does not move, so "
+                                       f"{', '.join(still)} cannot be identified; leave them out of the free set")
         extra["dropped"] = [nm for nm, f in zip(names, free) if not f]
-        extra["check_at_solution"] = True
+    if progress is not None:
+        what = "D-H errors, base and tool" if frames else "D-H errors"
+        progress(f"identifying {what} ({int(free.sum())} parameters, {len(extra['dropped'])} held at nominal) from "
+                 f"{M} {'poses' if measured_orientation else 'positions (position-only)'} ({method}) ...")
     problem = _Problem(start, q, T, w, free, frames, position_only)
     model = start
     x0 = np.zeros(int(free.sum()))
@@ -348,13 +564,14 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
              "ipopt.tol": tol, "ipopt.max_iter": max_iter},
         )
         t0 = time.perf_counter()
-        sol = solver(x0=x0)
+        with _InterruptWatch():
+            sol = solver(x0=x0)
         seconds = time.perf_counter() - t0
         stats = solver.stats()
         status = stats["return_status"]
-        return _checked(_result("ipopt", model, meas, w, free, problem.delta(sol["x"]), status == "Solve_Succeeded",
-                                status, stats["iter_count"], seconds, extra=extra), q, w, frames)
-    if method == "bfgs":
+        result = _result("ipopt", model, meas, w, free, problem.delta(sol["x"]), status == "Solve_Succeeded",
+                         status, stats["iter_count"], seconds, extra=extra)
+    elif method == "bfgs":
         def fun(x):
             f, g = problem.fg(x)
             return float(f), np.asarray(g, dtype=float).ravel()
@@ -363,9 +580,22 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         res = scipy.optimize.minimize(fun, x0, jac=True, method="BFGS",
                                       options={"gtol": tol, "maxiter": max_iter})
         seconds = time.perf_counter() - t0
-        return _checked(_result("bfgs", model, meas, w, free, problem.delta(res.x), res.success, str(res.message),
-                                res.nit, seconds, extra={**extra, "function_evaluations": int(res.nfev)}), q, w, frames)
-    raise ValueError(f"unknown method {method!r} (ipopt or bfgs)")
+        success, message = bool(res.success), str(res.message)
+        gradient = float(np.max(np.abs(res.jac))) if np.size(res.jac) else 0.0
+        if not success and res.status == 2 and gradient <= BFGS_PRECISION_GTOL:
+            # the line search ran into rounding at the minimum: the objective cannot decrease any more and
+            # its gradient is small; anything else that stopped short stays a failure
+            success = True
+            message = (f"converged to rounding: {message.rstrip('.')} with the gradient at {gradient:.2g} "
+                       f"(<= {BFGS_PRECISION_GTOL:g}, scaled variables)")
+        result = _result("bfgs", model, meas, w, free, problem.delta(res.x), success, message,
+                         res.nit, seconds, extra={**extra, "function_evaluations": int(res.nfev),
+                                                  "gradient_inf_norm": gradient})
+    else:
+        raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
+    result = _checked(result, q, w, frames)
+    result.extra["warnings"] = _warnings(result, start.tool[:3, 3].copy(), given_tool) if result.success else []
+    return result
 
 
 def identify_linear(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=None,
@@ -380,34 +610,49 @@ def identify_linear(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), 
     ``A`` above ``cond_limit``), reporting the rank and the unidentifiable
     combinations, which is what happens with all ``4 n`` D-H errors of a
     robot with parallel joint axes, as in the paper.
+
+    Position-only measurements (no orientation measured) fit the positions
+    alone: the rotation rows get weight zero (their residuals are not
+    measured), so nothing is NaN; parameters that then move nothing make
+    the normal matrix singular and are named.
     """
-    q, T = _check_inputs(model, meas)
-    w = weights.diagonal()
+    q, _ = _check_inputs(model, meas)
+    position_only = not getattr(meas, "orientation", True)
+    w = weights.diagonal().copy()
+    if position_only:
+        w[3:] = 0.0
     n4 = N_COLUMNS * model.n
     free = np.ones(n4, dtype=bool) if free is None else np.asarray(free, dtype=bool)
     delta = np.zeros(n4)
+    extra = {"position_only": position_only}
     t0 = time.perf_counter()
     for it in range(1, max_iter + 1):
         current = model.with_errors(delta)
-        info = identifiability(current, q, w, free)
+        try:
+            info = identifiability(current, q, w, free)
+        except ValueError as exc:  # a free parameter moves nothing that is measured
+            return _result("linear", model, meas, w, free, delta, False, "singular normal matrix", it,
+                           time.perf_counter() - t0, str(exc), extra)
         if not np.isfinite(info.condition_number) or info.condition_number > cond_limit:
             message = (f"rank {info.rank} of {free.sum()} parameters, condition number "
                        f"{info.condition_number:.3g}; unidentifiable: {'; '.join(info.null_space) or 'none'}")
             return _result("linear", model, meas, w, free, delta, False,
                            "singular normal matrix", it, time.perf_counter() - t0, message,
-                           {"rank": info.rank, "condition_number": info.condition_number})
+                           {**extra, "rank": info.rank, "condition_number": info.condition_number})
         A = weighted_stack(current, q, w)[:, free]
-        b = (pose_error(T, current.fk(q)) * np.sqrt(w)).ravel()
+        e = residuals_of(current, meas, position_only)
+        b = (np.nan_to_num(e) * np.sqrt(w)).ravel()  # unmeasured rotations: NaN residual, weight 0
         normal = A.T @ A
         try:
             chol = np.linalg.cholesky(normal)
         except np.linalg.LinAlgError:
             return _result("linear", model, meas, w, free, delta, False,
-                           "singular normal matrix", it, time.perf_counter() - t0, "Cholesky factorisation failed")
+                           "singular normal matrix", it, time.perf_counter() - t0, "Cholesky factorisation failed",
+                           extra)
         step = np.linalg.solve(chol.T, np.linalg.solve(chol, A.T @ b))
         delta[free] += step
         if np.max(np.abs(step / parameter_scales(model)[free])) < step_tol:
             return _result("linear", model, meas, w, free, delta, True,
-                           "converged", it, time.perf_counter() - t0)
+                           "converged", it, time.perf_counter() - t0, extra=extra)
     return _result("linear", model, meas, w, free, delta, False,
-                   "iteration limit", max_iter, time.perf_counter() - t0)
+                   "iteration limit", max_iter, time.perf_counter() - t0, extra=extra)

@@ -70,10 +70,10 @@ def residual_rows(result, point_id):
     return rows
 
 
-def _fmt_stats(stats, tag, orientation=True):
+def _fmt_stats(stats, tag, orientation=True, label=None):
     ori = (f"{stats[f'{tag}_orientation_deg_mean']:.4f} | {stats[f'{tag}_orientation_deg_sd']:.4f} | "
            f"{stats[f'{tag}_orientation_deg_max']:.4f}") if orientation else "not measured | | "
-    return (f"| {tag} | {stats[f'{tag}_position_mm_mean']:.4f} | {stats[f'{tag}_position_mm_sd']:.4f} | "
+    return (f"| {label or tag} | {stats[f'{tag}_position_mm_mean']:.4f} | {stats[f'{tag}_position_mm_sd']:.4f} | "
             f"{stats[f'{tag}_position_mm_max']:.4f} | {ori} |")
 
 
@@ -85,17 +85,58 @@ def _pose_line(T):
     return f"x {x:.4f}, y {y:.4f}, z {z:.4f} mm; quaternion (w, x, y, z) ({qw:.8f}, {qx:.8f}, {qy:.8f}, {qz:.8f})"
 
 
+#: The frame convention, one sentence (``report.md``; README "Conventions").
+CONVENTION = ("Convention for redundant parameters: where a D-H error does exactly what a base or tool error does, "
+              "the D-H error is held at nominal and the base or tool absorbs it (a fixed priority: base, tool, "
+              "then the links from the base; not the solver's numerical choice), so the identified base is the "
+              "frame in which the nominal first link is exact, and the identified tool is expressed in the nominal "
+              "last link's frame")
+
+
+def convention_sentence(result) -> str:
+    """The convention, with the parameters it holds at nominal in this identification."""
+    held = result.extra.get("redundant") or []
+    return f"{CONVENTION}; held at nominal here: {', '.join(f'`{n}`' for n in held) or 'none'}."
+
+
+def summary_numbers(result) -> str:
+    """``4.62 mm (nominal model as given) -> 1.43 mm (registered) -> 0.0044 mm (identified)``, and orientation."""
+    stats = result.statistics()
+    extra = result.extra
+    orientation = not extra.get("position_only")
+    given = extra.get("as_given") or {}
+    registered = "registration" in extra
+    before_label = "nominal model registered onto the measurements" if registered else "nominal model"
+    pos = [f"{stats['before_position_mm_mean']:.4f} mm ({before_label})",
+           f"{stats['after_position_mm_mean']:.4f} mm (identified)"]
+    ori = [f"{stats['before_orientation_deg_mean']:.4f}", f"{stats['after_orientation_deg_mean']:.4f} deg"]
+    if given.get("meaningful"):
+        pos.insert(0, f"{given['position_mm_mean']:.4f} mm (nominal model as given, no registration)")
+        if "orientation_deg_mean" in given:
+            ori.insert(0, f"{given['orientation_deg_mean']:.4f}")
+    text = "position error " + " -> ".join(pos)
+    text += (", orientation " + " -> ".join(ori)) if orientation else ", orientation not measured"
+    return text + " (means)"
+
+
 def report_markdown(result, info, robot_source, measurement_source, weights) -> str:
-    """``report.md`` of an identification (``info``: the identifiability analysis to report)."""
+    """``report.md`` of an identification (``info``: the identifiability analysis to report).
+
+    Written for a failed solve too (the only file then): the status and the
+    reason come first.
+    """
     stats = result.statistics()
     extra = result.extra
     orientation = not extra.get("position_only")
     hayati = [str(i + 1) for i in np.flatnonzero(result.model.hayati)]
     frames = result.frame_errors is not None
     what = (f"D-H errors, base frame and tool {extra.get('tool') or 'frame'}" if frames else "D-H errors")
-    lines = [
-        f"# Identification of {result.model.name or 'robot'}",
-        "",
+    lines = [f"# Identification of {result.model.name or 'robot'}", ""]
+    if not result.success:
+        lines += [f"**The identification failed ({result.status}): only this report was written, no "
+                  "`identified.toml`, `parameters.csv` or `residuals.csv`.**"
+                  + (f" Why: {result.message}." if result.message else ""), ""]
+    lines += [
         f"- robot file: `{robot_source}`",
         f"- measurements: `{measurement_source}` ({result.residuals.shape[0]} "
         + ("poses)" if orientation else "positions: position-only, orientation not measured)"),
@@ -109,33 +150,64 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
     if "registration" in extra:
         reg = extra["registration"]
         lines.append(f"- start: closed-form registration (Kabsch) of the nominal model onto the measurements, "
-                     f"RMS {reg['rms_mm']:.4f} mm after {reg['iterations']} iterations")
+                     f"RMS {reg['rms_mm']:.4f} mm; " + reg.get("description", f"{reg['iterations']} iterations"))
     if frames:
         lines += [f"- identified base (robot base frame in the instrument frame): {_pose_line(result.robot.base)}",
                   f"- identified tool (measured {extra.get('tool') or 'frame'} in the flange frame): "
                   f"{_pose_line(result.robot.tool)}"
-                  + (" (a point: its rotation is not identified)" if extra.get("tool") == "point" else "")]
+                  + (" (a point: its rotation is not identified)" if extra.get("tool") == "point" else ""),
+                  f"- {convention_sentence(result)}"]
+    lines.append(f"- errors: {summary_numbers(result)}")
+    given = extra.get("as_given") or {}
+    if "as_given" in extra and not given.get("meaningful"):
+        lines.append("- no error is given for the nominal model as it stands: the measurements are positions in the "
+                     "instrument's frame and the robot file has no [base] to put the robot there, so the first "
+                     "meaningful figure is after registering the nominal model")
+    warnings = extra.get("warnings") or []
+    if warnings or extra.get("unexcited"):
+        lines += ["", "## Warnings", ""]
+        if extra.get("unexcited"):
+            lines.append(f"- not moving in the measurements: {'; '.join(extra['unexcited'])}. The parameters only "
+                         f"its motion would tell apart are held at nominal: "
+                         f"{', '.join(extra.get('unexcited_held') or []) or 'none'}; the identified model holds at "
+                         "that joint's measured value only")
+        lines += [f"- {w}" for w in warnings]
     lines += [
         "",
         "## Errors on the measured " + ("poses" if orientation else "positions"),
         "",
         "| | position mean (mm) | SD | max | orientation mean (deg) | SD | max |",
         "|---|---|---|---|---|---|---|",
-        _fmt_stats(stats, "before", orientation),
-        _fmt_stats(stats, "after", orientation),
+    ]
+    if given.get("meaningful"):
+        ori = f"{given['orientation_deg_mean']:.4f} | | " if "orientation_deg_mean" in given else "not measured | | "
+        lines.append(f"| nominal as given | {given['position_mm_mean']:.4f} | | | {ori} |")
+    lines += [
+        _fmt_stats(stats, "before", orientation,
+                   "before (nominal, registered)" if "registration" in extra else "before (nominal)"),
+        _fmt_stats(stats, "after", orientation, "after" if result.success else "after (solver's last iterate)"),
         "",
-        "## Identifiability (column-scaled identification Jacobian at the start model)",
+        "## Identifiability (column-scaled identification Jacobian)",
         "",
     ]
+    cond = extra.get("condition_number")
+    if cond is not None:
+        start = extra.get("condition_number_start")
+        lines.append(f"- condition number of the {int(result.free.sum())} free parameters: {cond:.4g} at the "
+                     "identified model" + (f", {start:.4g} at the start" if start is not None else ""))
     if info is not None:
         lines += [
-            f"- rank {info.rank} of {len(info.names)}, condition number {info.condition_number:.4g}",
+            f"- all {len(info.names)} parameters that move anything measured, at the start model: rank {info.rank}, "
+            f"condition number {info.condition_number:.4g}"
+            + (" (infinite: they include the redundant ones held at nominal)" if not np.isfinite(info.condition_number)
+               else ""),
             f"- observability indices O1 {info.O1:.4g}, O2 {info.O2:.4g}, O3 {info.O3:.4g}, O4 {info.O4:.4g}",
             f"- unidentifiable combinations (null space): {'; '.join(info.null_space) or 'none'}",
-            "- what absorbs what (each parameter left out, as the identified ones that do what it does):",
-            *[f"  - `{a}`" for a in info.absorbed],
         ]
+        if info.absorbed:
+            lines += ["- what absorbs what (each parameter left out, as the identified ones that do what it does):",
+                      *[f"  - `{a}`" for a in info.absorbed]]
     if extra.get("no_effect"):
         lines.append(f"- no effect on the measurements (left at zero): {', '.join(extra['no_effect'])}")
-    lines += [f"- left at zero error (not identifiable): {', '.join(extra.get('dropped', [])) or 'none'}", ""]
+    lines += [f"- left at zero error (held at nominal): {', '.join(extra.get('dropped', [])) or 'none'}", ""]
     return "\n".join(lines)

@@ -41,6 +41,8 @@ from ..fileio import atomic_write_text, read_user_text
 from ..model.rotations import matrix_from_quaternion, quaternion_from_matrix
 
 QUATERNION_NORM_TOL = 1e-6
+#: No measured position is this far from the instrument (mm): a larger value is a typing error or a wrong unit.
+PLAUSIBLE_MM = 1e7
 POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")
 QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 
@@ -261,6 +263,11 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
     pos = data[:, k : k + 3]
     quat = data[:, k + 3 : k + 7] if has_quat else None
 
+    huge = np.argwhere(np.abs(pos) > PLAUSIBLE_MM)
+    if huge.size:
+        i, j = huge[0]
+        _fail(path, rownums[i], POSITION_COLUMNS[j], f"{pos[i, j]:g} mm is not a plausible position (more than "
+              f"{PLAUSIBLE_MM / 1e6:g} km from the instrument)")
     if has_quat:
         norm = np.linalg.norm(quat, axis=1)
         bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_NORM_TOL)
@@ -287,6 +294,11 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
     if q is not None and len(pos) > 1:
         p_model = robot.fk(q)[:, :3, 3]
         model_spread = float(np.linalg.norm(p_model - p_model.mean(axis=0), axis=1).max())
+        if unit == "deg" and spread.max() > 10.0 and model_spread < 0.1 * spread.max():
+            i = int(np.argmax(spread))
+            _fail(path, rownums[i], joint_cols[0], f"the positions spread over {spread.max():.4g} mm, but read as "
+                  f"degrees these joint values move the robot's end point only {model_spread:.3g} mm; the joint "
+                  f"values look like radians (name the columns q1_rad ...)")
         if model_spread > 10.0 and spread.max() < 0.01 * model_spread:
             i = int(np.argmax(spread))
             _fail(path, rownums[i], "x_mm", f"the positions spread over {spread.max():.4g} mm, but the robot's end "

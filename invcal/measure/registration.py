@@ -33,6 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..errors import InputError
+
+
+class RegistrationError(InputError):
+    """The measurements cannot place the model: too few points, or all on one line (one line, no file name)."""
+
 
 def kabsch(P, Q, weights=None):
     """The rotation and translation that map points ``P`` onto ``Q`` best in least squares.
@@ -49,17 +55,28 @@ def kabsch(P, Q, weights=None):
         A proper rotation (det +1, never a reflection).
     t : ndarray, shape (3,)
         ``Q ≈ P @ R.T + t``.
+
+    Raises
+    ------
+    RegistrationError
+        Fewer than 3 points, non-finite ones, or points (nearly) on one line
+        (the cross-covariance's second singular value below 1e-12 of the first).
     """
     P, Q = np.asarray(P, dtype=float), np.asarray(Q, dtype=float)
-    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 3:
-        raise ValueError(f"need two (M, 3) point sets with M >= 3, got {P.shape} and {Q.shape}")
+    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"need two (M, 3) point sets, got {P.shape} and {Q.shape}")
+    if P.shape[0] < 3:
+        raise RegistrationError(f"registration needs at least 3 points not on one line, got {P.shape[0]}")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
+        raise RegistrationError("registration got non-finite points")
     w = np.ones(P.shape[0]) if weights is None else np.asarray(weights, dtype=float)
     w = w / w.sum()
     cp, cq = w @ P, w @ Q
     # the cross-covariance's singular values say whether the rotation is determined (scipy only warns)
     s = np.linalg.svd(((P - cp) * w[:, None]).T @ (Q - cq), compute_uv=False)
     if s[1] <= 1e-12 * max(s[0], 1e-300):
-        raise ValueError("the points are (nearly) on one line: the rotation about it is undetermined")
+        raise RegistrationError(f"the {P.shape[0]} points are (nearly) on one line: the rotation about it is "
+                                "undetermined; measure poses spread over the workspace")
     rotation, _ = Rotation.align_vectors(Q - cq, P - cp, weights=w)  # Kabsch / Markley, never a reflection
     R = rotation.as_matrix()
     return R, cq - R @ cp
@@ -85,8 +102,16 @@ class Registration:
     rms_mm : float
         RMS distance between the measured and the registered model's points.
     iterations : int
+        Iterations of the alternating solve (tool point by least squares,
+        then the base by Kabsch) that were run.
     converged : bool
-        The tool point moved less than ``tol_mm`` in the last iteration.
+        The tool point moved less than ``tol_mm`` in the last iteration
+        (otherwise the ``max_iter`` cap stopped it).
+    step_mm : float
+        How far the tool point moved in the last iteration (mm).
+    tol_mm : float
+    max_iter : int
+        The convergence test and the cap that were used.
     """
 
     base: np.ndarray
@@ -94,6 +119,18 @@ class Registration:
     rms_mm: float
     iterations: int
     converged: bool
+    step_mm: float = float("nan")
+    tol_mm: float = float("nan")
+    max_iter: int = 0
+
+    def describe(self) -> str:
+        """One sentence: what the iterations are and whether they converged."""
+        what = "the alternating solve (tool point by linear least squares, then the base by Kabsch, repeated) "
+        if self.converged:
+            return (what + f"converged in {self.iterations} iterations (the tool point moved less than "
+                    f"{self.tol_mm:g} mm in the last)")
+        return (what + f"stopped at its cap of {self.max_iter} iterations without converging (the tool point still "
+                f"moved {self.step_mm:.3g} mm in the last; the identification refines it)")
 
 
 def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, max_iter=200) -> Registration:
@@ -116,6 +153,11 @@ def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, 
     Returns
     -------
     Registration
+
+    Raises
+    ------
+    RegistrationError
+        Fewer than 3 poses, or the model's points on one line (:func:`kabsch`).
     """
     bare = model.with_frames(np.eye(4), np.eye(4))
     F = bare.fk(np.asarray(q, dtype=float))
@@ -123,6 +165,8 @@ def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, 
     m = np.asarray(positions, dtype=float)
     x = np.zeros(3) if tool_guess is None else np.asarray(tool_guess, dtype=float).copy()
     converged = False
+    step = float("nan")
+    it = 0
     for it in range(1, max_iter + 1):
         RB, tB = kabsch(np.einsum("lij,j->li", Rl, x) + pl, m)
         local = (m - tB) @ RB - pl  # B^-1 m_l - p_l = R_l x
@@ -142,4 +186,4 @@ def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, 
         tool[:3, :3] = nearest_rotation(np.einsum("lji,jk,lkm->im", Rl, RB.T, Rm))  # Σ (R_B R_l)^T R_M
     predicted = np.einsum("ij,lj->li", RB, np.einsum("lij,j->li", Rl, x) + pl) + tB
     rms = float(np.sqrt(np.mean(np.sum((predicted - m) ** 2, axis=1))))
-    return Registration(base, tool, rms, it, converged)
+    return Registration(base, tool, rms, it, converged, float(step), float(tol_mm), int(max_iter))

@@ -62,10 +62,18 @@ def _unknown_key(where, key, allowed, hint=""):
     return RobotFileError(f"{where}: unknown key '{key}'{suggestion}{hint}")
 
 
+#: No length (mm) or angle (deg, rad) of a robot file is this large; a larger finite value is a typing error.
+PLAUSIBLE = 1e6
+
+
 def _number(value, where):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise RobotFileError(f"{where}: expected a number, got {value!r}")
-    return float(value)
+    value = float(value)
+    if math.isfinite(value) and abs(value) > PLAUSIBLE:
+        raise RobotFileError(f"{where}: {value:g} is not a plausible length (mm) or angle; |value| must be at most "
+                             f"{PLAUSIBLE:g} (a joint without a limit: leave the limit out or write inf)")
+    return value
 
 
 def _angle(table, key, where, required, default, allow_inf=False):

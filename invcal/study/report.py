@@ -145,13 +145,15 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "",
         "The linear method fails for the reason the paper gives: with all 24 D-H errors the identification Jacobian"
         " is singular, because joints 2 and 3 are parallel and a shift along one axis is a shift along the other"
-        f" (`table2_identifiability.csv`: rank {int(t2i.loc['dh_full', 'rank'])}). Dropping the redundant"
-        f" parameter by QR with column pivoting gives condition number {t2i.loc['dh_reduced_qr', 'condition_number']:.1f};"
+        f" (`table2_identifiability.csv`: rank {int(t2i.loc['dh_full', 'rank'])}). Holding the redundant"
+        f" Δd3 at nominal gives condition number {t2i.loc['dh_reduced', 'condition_number']:.1f};"
         f" Hayati's β on link 2 instead keeps 24 parameters at {t2i.loc['hayati_beta2', 'condition_number']:.1f}, and"
-        " the same linear method then converges to IPOPT's answer. With the base and tool frames the QR reduced set"
-        f" also drops, of each redundant pair, one: {t2i.loc['hayati_beta2+base+tool', 'dropped_by_qr']} (the"
-        " base's z and yaw duplicate Δd1 and Δθ1, the tool's translation and rotation the last link's a, d, α,"
-        " θ; which of each pair goes is QR's numerical choice).",
+        " the same linear method then converges to IPOPT's answer. With the base and tool frames one of each"
+        " redundant pair is held at nominal too, by a written convention rather than a solver's numerical choice:"
+        " the D-H error that duplicates a base or tool error,"
+        f" {t2i.loc['hayati_beta2+base+tool', 'held_at_nominal']} (the base's z and yaw duplicate Δd1 and Δθ1, the"
+        " tool's translation and rotation the last link's a, d, α, θ), so the identified base is the frame in which"
+        " the nominal first link is exact, whatever the order of the measurements.",
         "",
         "Identified against true D-H errors (`table2.csv`, D-H model, reduced set): the identified values differ"
         f" from Table 2 by up to {t2.difference.abs().max():.2f} mm and"

@@ -63,8 +63,8 @@ def compute(out, seed, quick=False):
     test = data.measurements.subset(data.subsets.test)
     written = []
 
-    # identified against true errors (plain D-H, reduced set: QR fixes one of Δd2, Δd3 and the other carries
-    # their sum; the CSV's `identifiable` column says which)
+    # identified against true errors (plain D-H, reduced set: the convention holds Δd3, the later of Δd2, Δd3, at
+    # nominal and Δd2 carries their sum; the CSV's `identifiable` column says which)
     dh = runs["ipopt_dh_reduced"][0]
     rows = []
     for i in range(6):
@@ -114,16 +114,16 @@ def compute(out, seed, quick=False):
     hayati_frames = identifiability(nominal.with_hayati(), ident_q, w, frames=True)
     for label, model, free, frames in (
         ("dh_full", nominal, None, False),
-        ("dh_reduced_qr", nominal, full.reduced, False),
+        ("dh_reduced", nominal, full.reduced, False),
         ("hayati_beta2", nominal.with_hayati(), None, False),
         ("hayati_beta2+base+tool", nominal.with_hayati(), None, True),
-        ("hayati_beta2+base+tool_reduced_qr", nominal.with_hayati(), hayati_frames.reduced, True),
+        ("hayati_beta2+base+tool_reduced", nominal.with_hayati(), hayati_frames.reduced, True),
     ):
         info = identifiability(model, ident_q, w, free, frames)
         rows.append({"parameterisation": label, "parameters": len(info.names), "rank": info.rank,
                      "condition_number": info.condition_number, "O1": info.O1, "O2": info.O2, "O3": info.O3,
                      "O4": info.O4, "unidentifiable": "; ".join(info.null_space),
-                     "dropped_by_qr": " ".join(info.as_dict()["dropped_by_qr"]),
+                     "held_at_nominal": " ".join(info.as_dict()["held_at_nominal"]),
                      "singular_values": " ".join(f"{v:.6g}" for v in info.singular_values)})
     written.append(write_rows(out / "table2_identifiability.csv", rows))
 

@@ -141,8 +141,9 @@ def _summary_md(path, summaries, aggregated, seeds):
              f"`python studies/tracker.py` ({len(seeds)} seeds, {seeds[0]}-{seeds[-1]}): for each seed a tracker set-up "
              "is drawn (2-4 m away at a random orientation, reflector 50-150 mm off the flange, noise 10 µm + 6 µm/m), "
              "the 288 area poses measured as positions only, 120 identify the D-H errors with the base and the "
-             "reflector point (27 parameters; the 6 the data cannot separate are left out and named in each "
-             "identification's report), 168 are predicted. Mean ± SD over the seeds:", "",
+             "reflector point (27 parameters; the 6 D-H errors that duplicate the base and the reflector, d1, θ1 and the "
+             "last link's four, are held at nominal by the frame convention and named in each identification's "
+             "report), 168 are predicted. Mean ± SD over the seeds:", "",
              "| | geometric robot | full simulation |", "|---|---|---|"]
     for label, key, fmt in [
         ("identification residual RMS (mm)", "residual_rms_mm", "{:.4f}"),
@@ -167,12 +168,15 @@ def _summary_md(path, summaries, aggregated, seeds):
               "parameter in `tracker_parameters.csv`), widest five:", "",
               "| parameter | unit | seeds identified | mean | SD |", "|---|---|---|---|---|"]
     lines += [f"| {r['parameter']} | {r['unit']} | {r['seeds_free']} | {r['mean']:.3g} | {r['sd']:.3g} |" for r in widest]
-    lines += ["", "Of each redundant pair (the base's z and d1, the base's yaw and θ1, the reflector's x and z and "
-              "the last link's a and d, ...) one parameter is left at its start, the nominal value for a D-H "
-              "parameter and the closed-form registration for the base and reflector, and the other carries the "
-              "difference. So the spread of d1 (and of the base's and reflector's positions above) is that of the "
-              "registration's start, not of the measurement noise; what the model predicts (the held-out rows) does "
-              "not depend on it. Likewise link 2 carries Hayati's β with d2 fixed, so d3 carries the true Δd2 "
-              "(0.899 mm) as well.", ""]
+    lines += ["", "Of each redundant pair (the base's z and d1, the base's yaw and θ1, the reflector point and the "
+              "last link's a, d, α, θ) the frame convention holds the D-H parameter at nominal and the base or the "
+              "reflector carries the difference, whatever the order of the measurements: the identified base is the "
+              "frame in which the nominal first link is exact, i.e. the true base moved by the true Δd1 along and Δθ1 "
+              "about z0 (0.244 mm and 1 mrad, 0.057°: the base errors above on the geometric robot; on the full "
+              "simulation the base also takes up part of the non-geometric errors), and the reflector point is the "
+              "true one seen from the nominal last link (moved by that link's true errors: the reflector errors "
+              "above). What the model predicts "
+              "(the held-out rows) does not depend on the convention. Likewise link 2 carries Hayati's β with d2 "
+              "fixed, so d3 carries the true Δd2 (0.899 mm) as well.", ""]
     atomic_write_text(path, "\n".join(lines))
     return path
