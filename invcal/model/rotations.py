@@ -5,9 +5,9 @@ vector are :class:`scipy.spatial.transform.Rotation`'s, batched through a
 reshape. Matrix → quaternion (and so matrix → rotation vector and the
 rotation angle) is written here: it is the inner step of
 :func:`invcal.model.pose.pose_error`, the residual of every identification
-and solver, and ``python benchmarks/run.py --tasks rotations`` measures it
-3.7 times faster than scipy's on calibration-sized pose errors and 2 times
-at any angle (it stays only while that ratio is 1.3 or more).
+and solver; ``python benchmarks/run.py --tasks rotations`` times it against
+scipy's on calibration-sized pose errors and at any angle, and it stays only
+while it is at least 1.3 times faster (``results/benchmarks.md``).
 
 Conventions used throughout invcal:
 

@@ -1,5 +1,10 @@
 """Cosine and sine of many angles at once, faster than ``numpy.cos`` and ``numpy.sin``.
 
+It stays only while it pays end to end: ``python benchmarks/run.py --tasks
+fk_jacobian`` times ``DHRobot.fk_jacobian`` with this table and with numpy's
+functions in the same run (rows ``invcal_batched`` and ``invcal_numpy_trig``),
+and the table is kept while the ratio is at least 1.3.
+
 NumPy evaluates float64 ``cos`` and ``sin`` one element at a time through
 the C library (about 12 ns each on this project's machines), while its
 multiplications run on whole SIMD registers; in the batched kinematics the

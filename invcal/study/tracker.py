@@ -29,7 +29,7 @@ from ..identify.identification import identify
 from ..measure.datasets import simulate_dataset
 from ..measure.simulation import SimulationConfig, tracker_setup
 from ..model.parameters import N_COLUMNS, link_columns
-from ..model.puma560 import puma560
+from ..model.puma560 import TABLE2_ERRORS, puma560
 from ..model.rotations import rotation_angle
 from .common import write_record, write_rows
 
@@ -172,11 +172,12 @@ def _summary_md(path, summaries, aggregated, seeds):
               "last link's a, d, α, θ) the frame convention holds the D-H parameter at nominal and the base or the "
               "reflector carries the difference, whatever the order of the measurements: the identified base is the "
               "frame in which the nominal first link is exact, i.e. the true base moved by the true Δd1 along and Δθ1 "
-              "about z0 (0.244 mm and 1 mrad, 0.057°: the base errors above on the geometric robot; on the full "
+              f"about z0 ({abs(TABLE2_ERRORS[0, 1]):.3f} mm and {1e3 * abs(TABLE2_ERRORS[0, 3]):.3g} mrad, "
+              f"{np.degrees(abs(TABLE2_ERRORS[0, 3])):.3f}°: the base errors above on the geometric robot; on the full "
               "simulation the base also takes up part of the non-geometric errors), and the reflector point is the "
               "true one seen from the nominal last link (moved by that link's true errors: the reflector errors "
               "above). What the model predicts "
               "(the held-out rows) does not depend on the convention. Likewise link 2 carries Hayati's β with d2 "
-              "fixed, so d3 carries the true Δd2 (0.899 mm) as well.", ""]
+              f"fixed, so d3 carries the true Δd2 ({TABLE2_ERRORS[1, 1]:.3f} mm) as well.", ""]
     atomic_write_text(path, "\n".join(lines))
     return path
