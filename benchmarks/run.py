@@ -10,14 +10,11 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     Flange pose + geometric Jacobian of the Puma 560 at 10,000 random joint
     vectors: ``DHRobot.fk_jacobian`` against a Pinocchio per-point loop.
     ``max_residual_mm``: largest difference from Pinocchio (mm, mm/rad).
-    Also with numpy's ``cos``/``sin`` in place of :mod:`invcal.model.trig`'s
-    table (``invcal_numpy_trig``): the table stays only while it gains
-    ``TRIG_KEEP`` (1.3x) end to end.
 ``rotations``
     ``pose_error`` of 10,000 pose pairs a few mrad apart (``small``: the
     calibration's case) and at any angle, with invcal's hand-written
     rotation-vector extraction against ``scipy.spatial.transform.Rotation``;
-    the hand-written code stays only while it gains 1.3x.
+    the hand-written code stays only while it gains ``KEEP`` (1.3x).
 ``inverse``
     ``fk(q) = T`` for the Table 2 robot (a model all three tools can hold:
     plain D-H, no base or tool), from the nominal inverse kinematics, for
@@ -99,6 +96,21 @@ def median_us(fun, repeats, points):
     return 1e6 * float(np.median(times)) / points
 
 
+def interleaved_us(funs, rounds, points):
+    """Median wall time (µs per point) of each of ``funs``, called in turn ``rounds`` times.
+
+    Taking the alternatives in turn, round after round, exposes them to the same load and clock changes,
+    so their ratio is steadier than that of two separate timing loops.
+    """
+    times = [[] for _ in funs]
+    for _ in range(max(1, rounds)):
+        for k, fun in enumerate(funs):
+            t0 = time.perf_counter()
+            fun()
+            times[k].append(time.perf_counter() - t0)
+    return [1e6 * float(np.median(t)) / points for t in times]
+
+
 def row(task, method, points, us, residual, **extra):
     out = {"task": task, "method": method, "points": int(points), "us_per_point": float(us),
            "max_residual_mm": float(residual), "baseline": "", "speedup": np.nan, "target": "", "target_met": "",
@@ -155,7 +167,7 @@ def position_residual(T, T_reached):
 
 # --------------------------------------------------------------------------- tasks
 #: A hand-written engine stays only where it beats the library alternative by this much, end to end.
-TRIG_KEEP = 1.3
+KEEP = 1.3
 def task_fk_jacobian(ctx):
     import pinocchio as pin
 
@@ -182,22 +194,8 @@ def task_fk_jacobian(ctx):
     T_pin[:, :3, 3] *= MM_PER_M
     J_pin[:, :3] *= MM_PER_M
     residual = max(np.abs(T - T_pin).max(), np.abs(J - J_pin).max())
-    # the same call with numpy's cos/sin instead of invcal.model.trig's table (kept only if it pays >= 1.3x)
-    from invcal.model import kinematics
-
-    table = kinematics.cos_sin
-    kinematics.cos_sin = lambda x: (np.cos(x), np.sin(x))
-    try:
-        robot.fk_jacobian(q[:10])
-        plain = median_us(lambda: robot.fk_jacobian(q), repeats, N)
-        T_np, J_np = robot.fk_jacobian(q)
-    finally:
-        kinematics.cos_sin = table
-    residual_np = max(np.abs(T_np - T_pin).max(), np.abs(J_np - J_pin).max())
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
-                target_met=ours <= 0.5,
-                note=f"table cos/sin {plain / ours:.2f}x numpy's end to end (kept if >= {TRIG_KEEP})"),
-            row("fk_jacobian", "invcal_numpy_trig", N, plain, residual_np, note="numpy.cos / numpy.sin"),
+                target_met=ours <= 0.5),
             row("fk_jacobian", "pinocchio_loop", N, theirs, 0.0, note=f"pinocchio {pin.__version__}")]
     return relate(rows, "pinocchio_loop")
 
@@ -214,6 +212,10 @@ def task_rotations(ctx):
     N, repeats = ctx.size["fk_points"], ctx.size["repeats"]
     rng = np.random.default_rng(5)
     rows = []
+
+    def scipy_rotvec(R):
+        return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-1])
+
     for case, scale in (("small", 3e-3), ("any", None)):
         Ta = np.tile(np.eye(4), (N, 1, 1))
         Ta[:, :3, :3] = Rotation.random(N, rng=rng).as_matrix()
@@ -223,18 +225,20 @@ def task_rotations(ctx):
             Td[:, :3, :3] = Rotation.random(N, rng=rng).as_matrix()
         else:
             Td[:, :3, :3] = rotations.matrix_from_rotvec(rng.normal(0, scale, (N, 3))) @ Ta[:, :3, :3]
-        ours = median_us(lambda: pose_error(Td, Ta), repeats, N)
-        e_ours = pose_error(Td, Ta)
         hand = pose.rotvec_from_matrix
-        pose.rotvec_from_matrix = lambda R: Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-1])
-        try:
-            theirs = median_us(lambda: pose_error(Td, Ta), repeats, N)
-            e_scipy = pose_error(Td, Ta)
-        finally:
-            pose.rotvec_from_matrix = hand
+
+        def with_scipy():
+            pose.rotvec_from_matrix = scipy_rotvec
+            try:
+                return pose_error(Td, Ta)
+            finally:
+                pose.rotvec_from_matrix = hand
+
+        e_ours, e_scipy = pose_error(Td, Ta), with_scipy()
+        ours, theirs = interleaved_us([lambda: pose_error(Td, Ta), with_scipy], 4 * repeats, N)
         diff = float(np.abs(e_ours[:, 3:] - e_scipy[:, 3:]).max())
         rows += relate([row("rotations", f"invcal_pose_error_{case}", N, ours, 0.0,
-                            note=f"largest |rotvec - scipy's| {diff:.1e} rad; kept if >= {TRIG_KEEP}x scipy"),
+                            note=f"largest |rotvec - scipy's| {diff:.1e} rad; kept if >= {KEEP}x scipy"),
                         row("rotations", f"scipy_pose_error_{case}", N, theirs, 0.0,
                             note=f"scipy {__import__('scipy').__version__} Rotation.from_matrix().as_rotvec()")],
                        f"scipy_pose_error_{case}")

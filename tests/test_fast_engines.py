@@ -1,6 +1,5 @@
 """The fast engines against their references (no timing here: benchmarks/run.py measures speed).
 
-* ``invcal.model.trig.cos_sin`` against long-double ``cos``/``sin``;
 * chunked kinematics against one sweep (bit for bit);
 * the batched Cholesky solve against least squares, with per-point failure;
 * the Hopfield stable state (Cholesky route) against the modal route;
@@ -26,33 +25,10 @@ from invcal.compensate.pisigma import PiSigma, wrap_angle
 from invcal.compensate.realtime import RealtimeCompensator
 from invcal.measure.paths import singular_path
 from invcal.model import kinematics
-from invcal.model.trig import LIMIT, cos_sin
 from invcal.study import pipeline
 
 EPS = np.finfo(float).eps
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def test_cos_sin_within_four_ulp_of_long_double():
-    rng = np.random.default_rng(0)
-    x = np.concatenate([rng.uniform(-LIMIT, LIMIT, 200_000), rng.uniform(-7.0, 7.0, 200_000),
-                        np.arange(-4096, 4097) * (2 * np.pi / 1024),  # the table's own angles
-                        [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, LIMIT, -LIMIT]])
-    c, s = cos_sin(x)
-    xl = x.astype(np.longdouble)
-    # the table values are correctly rounded and the polynomial's truncation error is below 1e-17:
-    # what is left is a few roundings, 4 ulp of 1 allows for them (measured: 1.4 ulp)
-    assert np.abs(c - np.cos(xl)).max() <= 4 * EPS
-    assert np.abs(s - np.sin(xl)).max() <= 4 * EPS
-    assert c.shape == s.shape == x.shape
-
-
-def test_cos_sin_leaves_what_it_cannot_reduce_to_numpy():
-    for x in (np.array([np.nan, 1.0]), np.array([np.inf, 0.5]), np.array([2 * LIMIT, 0.1]), np.zeros((0, 3))):
-        with np.errstate(invalid="ignore"):  # cos(inf) is NaN, as numpy says
-            c, s = cos_sin(x)
-            np.testing.assert_array_equal(c, np.cos(x))
-            np.testing.assert_array_equal(s, np.sin(x))
 
 
 def test_chunked_kinematics_equal_one_sweep(monkeypatch, rng):
@@ -190,7 +166,7 @@ def test_benchmark_script_writes_its_table(tmp_path):
     assert done.returncode == 0, done.stderr
     frame = pd.read_csv(out)
     assert list(frame.columns[:5]) == ["task", "method", "points", "us_per_point", "max_residual_mm"]
-    assert set(frame.method) == {"invcal_batched", "invcal_numpy_trig", "pinocchio_loop", "invcal_stable_state",
+    assert set(frame.method) == {"invcal_batched", "pinocchio_loop", "invcal_stable_state",
                                  "invcal_modal",
                                  "cvxpy_clarabel_loop"}
     # the engines agree with their references (values, not times)

@@ -1,7 +1,7 @@
 """Robots and their kinematics: the lowest layer.
 
 Owns the D-H robot (:class:`~invcal.model.robot.DHRobot`), the batched
-kinematics and its table-based trigonometry, rotation conversions, the one
+kinematics, rotation conversions, the one
 pose-error definition (:mod:`invcal.model.pose`), the one parameter layout
 (:mod:`invcal.model.parameters`), the CasADi chain (:mod:`invcal.model.symbolic`),
 the Puma 560 (tables and closed-form IK), robot files (TOML), URDF export,

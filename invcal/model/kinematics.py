@@ -31,8 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .trig import cos_sin
-
 #: Most points per sweep. The sweep keeps about 50 ``(3, N)`` temporaries; a
 #: batch larger than this is split into equal chunks so that they do not
 #: outgrow the caches (measured on a 2-core Xeon with 4 MB L2: 100,000 points
@@ -99,7 +97,8 @@ def sweep(Q, a, d, alpha, theta_offset, beta=None, keep_joints=False, keep_links
     sa = np.where(np.abs(sa) < 1e-15, 0.0, sa)
     B = np.eye(4) if base is None else base
     x, y, z, p = (B[:3, k : k + 1].copy() for k in range(4))
-    C, S = cos_sin(Q + theta_offset[:, None])  # all joints at once, see invcal.model.trig
+    angles = Q + theta_offset[:, None]  # all joints at once
+    C, S = np.cos(angles), np.sin(angles)
     tmp = np.empty((3, N))
     joint_axes, joint_origins, link_x, link_y, link_origins = [], [], [], [], []
     for i in range(n):
