@@ -40,8 +40,18 @@ def layer_of(module: str) -> str:
     raise AssertionError(f"invcal.{module} belongs to no declared layer")
 
 
-def imports(module: str, text: str, is_package: bool):
-    """``(line, imported module under invcal, imported names)`` of every import in a module's source."""
+def _is_module(dotted: str) -> bool:
+    candidate = PACKAGE / Path(*dotted.split(".")) if dotted else PACKAGE
+    return candidate.with_suffix(".py").exists() or (candidate / "__init__.py").exists()
+
+
+def imports(module: str, text: str, is_package: bool, bound=None):
+    """``(line, imported module under invcal, imported names)`` of every import in a module's source.
+
+    Also: ``importlib.import_module("invcal....")`` calls. ``bound``, if a dict, receives the local names
+    that refer to invcal modules (``from ..model import puma560``, ``import invcal.x as p``).
+    """
+    bound = {} if bound is None else bound
     package = (module.split(".") if is_package else module.split(".")[:-1]) if module else []
     for node in ast.walk(ast.parse(text)):
         if isinstance(node, ast.ImportFrom):
@@ -52,21 +62,40 @@ def imports(module: str, text: str, is_package: bool):
                 target = node.module[len("invcal"):].lstrip(".")
             else:
                 continue
-            names = [a.name for a in node.names]
-            if node.module is None or target == ".".join(package):  # "from . import x": x may be a module
-                for name in names:
-                    sub = f"{target}.{name}" if target else name
-                    candidate = PACKAGE / Path(*sub.split("."))
-                    if candidate.with_suffix(".py").exists() or (candidate / "__init__.py").exists():
-                        yield node.lineno, sub, []
-                    else:
-                        yield node.lineno, target, [name]
-            else:
-                yield node.lineno, target, names
+            plain = []
+            for alias in node.names:
+                sub = f"{target}.{alias.name}" if target else alias.name
+                if _is_module(sub):  # "from ..model import puma560": the name is a module
+                    bound[alias.asname or alias.name] = sub
+                    yield node.lineno, sub, []
+                else:
+                    plain.append(alias.name)
+            if plain:
+                yield node.lineno, target, plain
         elif isinstance(node, ast.Import):
             for alias in node.names:
-                if alias.name.startswith("invcal."):
-                    yield node.lineno, alias.name[len("invcal."):], []
+                if alias.name == "invcal" or alias.name.startswith("invcal."):
+                    sub = alias.name[len("invcal"):].lstrip(".")
+                    bound[alias.asname or "invcal"] = sub if alias.asname else ""
+                    yield node.lineno, sub, []
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == \
+                "import_module" and node.args and isinstance(node.args[0], ast.Constant) and \
+                str(node.args[0].value).startswith("invcal"):
+            yield node.lineno, str(node.args[0].value)[len("invcal"):].lstrip("."), []
+
+
+def private_attributes(text: str, bound: dict):
+    """``(line, module, name)`` of every ``alias._private`` where ``alias`` is bound to an invcal module."""
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            chain, value = [], node.value
+            while isinstance(value, ast.Attribute):
+                chain.insert(0, value.attr)
+                value = value.value
+            if isinstance(value, ast.Name) and value.id in bound:
+                target = ".".join([p for p in [bound[value.id], *chain] if p])
+                if _is_module(target):
+                    yield node.lineno, target, node.attr
 
 
 MODULES = sorted(PACKAGE.rglob("*.py"))
@@ -86,7 +115,8 @@ def violations(module: str, text: str, is_package: bool = False):
     """Messages for every import of ``text`` (the source of ``invcal.<module>``) that breaks the rules."""
     mine = layer_of(module)
     found = []
-    for line, target, names in imports(module, text, is_package):
+    bound = {}
+    for line, target, names in list(imports(module, text, is_package, bound)):
         theirs = layer_of(target)
         where = f"invcal.{module}, line {line}: imports invcal.{target}"
         if mine != "surface":
@@ -99,6 +129,9 @@ def violations(module: str, text: str, is_package: bool = False):
         private = [n for n in names if n.startswith("_") and not n.startswith("__")]
         if private and target != module:
             found.append(f"{where}: private name(s) {', '.join(private)}")
+    for line, target, name in private_attributes(text, bound):
+        if target != module:
+            found.append(f"invcal.{module}, line {line}: uses the private name {name} of invcal.{target}")
     return found
 
 
@@ -114,5 +147,9 @@ def test_the_checker_finds_planted_violations():
     assert violations("fileio", "from .model.pose import pose_error\n")  # a helper reaching into a layer
     assert violations("measure.paths", "from ..model.puma560 import _solve_branches\n")  # private name
     assert violations("model.robot", "from .. import study\n")  # a package imported as a name
+    assert violations("measure.paths", "from ..model import puma560\nx = puma560._solve_branches\n")
+    assert violations("measure.paths", "import invcal.model.puma560 as p\nx = p._solve\n")
+    assert violations("measure.paths", "import invcal\nx = invcal.model.puma560._solve\n")
+    assert violations("model.robot", "import importlib\nimportlib.import_module('invcal.cli')\n")  # up, by name
     assert violations("compensate.newton", "from ..model.pose import pose_error\nfrom ..fileio import rows_to_csv\n"
                       "from .base import Compensator\n") == []

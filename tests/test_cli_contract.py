@@ -295,3 +295,47 @@ def test_every_option_has_help_and_is_in_the_readme_synopsis():
             for option in action.option_strings:
                 if option.startswith("--"):
                     assert option in text, f"README synopsis of invcal {name} lacks {option}"
+
+
+def test_paths_the_file_system_refuses_are_one_line(tmp_path, capsys):
+    long_name = str(tmp_path / ("a" * 300 + ".csv"))  # longer than any file system's 255-byte name limit
+    refused(capsys, main(["simulate", "--out", long_name]), "--out")
+    refused(capsys, main(["robot", "show", long_name]), "a" * 20)
+    refused(capsys, main(["robot", "export", "puma560", "/proc/invcal.toml"]), "/proc")  # not writable, even as root
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_correction_the_identified_model_predicts_worse_is_not_reported_ok():
+    """A fixed procedure that ran ("ok") but moves the robot away from the target is not a compensation:
+    compensate_targets marks it "not_improved" and keeps the nominal joints; a real correction passes."""
+    from invcal import puma560_actual
+    from invcal.compensate.base import CompensationResult, Compensator
+    from invcal.compensate.optimisation import KinematicCalibration
+    from invcal.compensate.workflow import compensate_targets
+
+    class Overshoot(Compensator):
+        """Every joint 0.05 rad off: 'ok', as a Newton step far outside where it holds would be."""
+
+        def compensate(self, T_desired, q0):
+            dq = np.full_like(q0, 0.05)
+            return CompensationResult.build("overshoot", q0, dq, np.full(len(q0), "ok"), np.ones(len(q0), int))
+
+    identified = puma560_actual()
+    q0 = np.radians([[25, -170, -10, 90, -68, 175], [20, -160, -5, 85, -60, 170]])
+    T = puma560().fk(q0)
+    bad = compensate_targets(Overshoot(), identified, T, q0, ("a", "b"))
+    assert list(bad.status) == ["not_improved", "not_improved"]
+    np.testing.assert_array_equal(bad.q, q0)
+    assert np.isnan(bad.dq).all()
+    good = compensate_targets(KinematicCalibration(identified), identified, T, q0, ("a", "b"))
+    assert list(good.status) == ["converged", "converged"]
+    assert np.abs(good.predicted[:, :3]).max() < 1e-6  # the identified model reaches its targets
+
+
+def test_config_is_checked_even_when_the_targets_give_joints(cmm, tmp_path, capsys):
+    q = np.radians([[25, -170, -10, 90, -68, 175]])
+    write_targets(tmp_path / "t.csv", puma560().fk(q), q=q)
+    code = main(["compensate", "--robot", "puma560", "--identified", str(cmm / "id" / "identified.toml"),
+                 "--method", "kinematic", "--frame", "instrument", "--targets", str(tmp_path / "t.csv"),
+                 "--out", str(tmp_path / "q.csv"), "--config", "NOPE"])
+    refused(capsys, code, "--config 'NOPE'")

@@ -64,7 +64,7 @@ P = ["x_mm", "y_mm", "z_mm"]
 R = ["qw", "qx", "qy", "qz"]
 SUCCESS = ("ok", "converged")
 TARGET_ROWS = 10
-EPOCHS = "3"  # fit: a few LM iterations (the happy path is affordable; its numbers are not the point)
+EPOCHS = "30"  # fit: a few LM iterations (the happy path is affordable; its numbers are not the point)
 SLOW_SECONDS = 20.0  # one example on 10-40 rows; slower is a fault (a hang on malformed input)
 
 
@@ -154,9 +154,18 @@ def inputs(tmp_path_factory):
     keep = [header.index(c) for c in ["point_id"] + P + R]
     (d / "targets.csv").write_text(_csv_text([header[k] for k in keep],
                                              [[r[k] for k in keep] for r in rows[:TARGET_ROWS]]))
-    keep = [header.index(c) for c in ["point_id"] + Q + P + R]
-    (d / "targets_q.csv").write_text(_csv_text([header[k] for k in keep],
-                                               [[r[k] for k in keep] for r in rows[TARGET_ROWS:2 * TARGET_ROWS]]))
+    # targets with the controller's joints: the desired pose is the nominal model's at those joints (what a
+    # controller commands), not the pose measured there, which the nominal joints already reach
+    from invcal import puma560
+    from invcal.model.rotations import quaternion_from_matrix
+
+    q_rows = np.array([[float(r[header.index(c)]) for c in Q] for r in rows[TARGET_ROWS:2 * TARGET_ROWS]])
+    T = puma560().fk(q_rows)
+    quat = quaternion_from_matrix(T[:, :3, :3])
+    (d / "targets_q.csv").write_text(_csv_text(
+        ["point_id"] + Q + P + R,
+        [[r[header.index("point_id")], *map(repr, map(float, q_rows[k])), *map(repr, map(float, T[k, :3, 3])),
+          *map(repr, map(float, quat[k]))] for k, r in enumerate(rows[TARGET_ROWS:2 * TARGET_ROWS])]))
     ident = str(d / "id" / "identified.toml")
     steps = [
         ["fit", "pisigma", "--robot", "puma560", "--identified", ident, "--measurements", str(d / "m.csv"),

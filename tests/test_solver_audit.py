@@ -326,3 +326,19 @@ def test_pisigma_predict_sees_weights_edited_in_place(training, rng):
     check()
     A, c = net.folded_weights()
     assert not A.flags.writeable and not c.flags.writeable  # the cache cannot be edited through its result
+
+
+def test_ipopt_compensator_does_not_call_an_unreached_target_converged():
+    """IPOPT's Solve_Succeeded at the closest pose to an unreachable target is a stationary point, not a
+    compensation: the row is "not_reached" and keeps its nominal joints."""
+    from invcal import puma560
+    from invcal.compensate.optimisation import IpoptOptimisation
+
+    robot = puma560()
+    q0 = np.radians([[25, -170, -10, 90, -68, 175], [20, -160, -5, 85, -60, 170]])
+    T = robot.fk(q0)
+    T[1, :3, 3] *= 3.0  # three times as far from the base: out of reach
+    res = IpoptOptimisation(robot).compensate(T, q0 + 0.01)
+    assert list(res.status) == ["converged", "not_reached"]
+    assert res.success.tolist() == [True, False]
+    np.testing.assert_array_equal(res.q[1], q0[1] + 0.01)

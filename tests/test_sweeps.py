@@ -80,7 +80,7 @@ def test_sigkill_and_resume_gives_the_same_table(tmp_path):
 
 def test_sigint_says_what_is_cached_and_a_rerun_resumes(tmp_path):
     args = [sys.executable, "-m", "invcal", "sweep", "workspace", "--quick", "--seed", str(SEED), "--workers",
-            "1", "--out", str(tmp_path)]
+            "2", "--out", str(tmp_path)]
     points = tmp_path / "sweep_workspace_points"
     total = len(SWEEPS["workspace"].points(True))
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

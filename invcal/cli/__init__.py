@@ -64,6 +64,10 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # output piped into e.g. `head`: not an error
         sys.stdout = open(os.devnull, "w")
         return EXIT_OK
+    except OSError as exc:  # the file system refused (a read or write the checks could not foresee)
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"invcal: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
 
 
 def _one_line(exc) -> str:

@@ -85,7 +85,11 @@ def check_output_file(path, option="--out") -> Path:
     if text.endswith((os.sep, "/")) or Path(text).name in ("", ".", ".."):
         raise UsageError(f"{option} {text}: names a directory; give a file name")
     path = Path(text)
-    if path.exists() or path.is_symlink():
+    try:
+        taken = path.exists() or path.is_symlink()
+    except OSError as exc:  # e.g. a name too long for the file system
+        raise UsageError(f"{option} {text[:80]}: {exc.strerror}") from None
+    if taken:
         what = "a directory" if path.is_dir() else "a file"
         raise UsageError(f"{option} {path}: {what} of that name exists; give a new name or remove it")
     _check_writable_parent(path, option)
@@ -98,25 +102,26 @@ def check_output_dir(path, option="--out", may_exist=True) -> Path:
     ``may_exist``: an existing directory is accepted (its files of the same
     names are replaced whole, atomically).
     """
-    import os
 
     if not str(path).strip():
         raise UsageError(f"{option}: empty path; give a directory")
     path = Path(path)
-    if path.exists() and not path.is_dir():
+    try:
+        exists, is_dir = path.exists(), path.is_dir()
+    except OSError as exc:
+        raise UsageError(f"{option} {str(path)[:80]}: {exc.strerror}") from None
+    if exists and not is_dir:
         raise UsageError(f"{option} {path}: is a file, not a directory")
-    if path.is_dir():
+    if is_dir:
         if not may_exist:
             raise UsageError(f"{option} {path}: exists; give a new directory or remove it")
-        if not os.access(path, os.W_OK | os.X_OK):
-            raise UsageError(f"{option} {path}: directory is not writable")
+        _probe(path, path, option)
         return path
     _check_writable_parent(path, option)
     return path
 
 
 def _check_writable_parent(path, option):
-    import os
 
     parent = path.parent
     while not parent.exists():
@@ -125,8 +130,22 @@ def _check_writable_parent(path, option):
         parent = parent.parent
     if not parent.is_dir():
         raise UsageError(f"{option} {path}: {parent} is a file, not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"{option} {path}: directory {parent} is not writable")
+    _probe(parent, path, option)
+    if len(path.name.encode()) > 255 - 16:  # the atomic write's temporary name adds a prefix and suffix
+        raise UsageError(f"{option} {str(path)[:80]}...: file name too long")
+
+
+def _probe(directory, path, option):
+    """Create and remove a temporary file in ``directory``: the one test of writability that holds for root too."""
+    import os
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".invcal-probe-", dir=directory)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write in {directory}: {exc.strerror}") from None
 
 
 #: What ``--frame`` means, for the help of compensate and evaluate.

@@ -83,14 +83,16 @@ def _cmd_compensate(args) -> int:
     refuse_duplicate_ids(targets)
     T_world = to_instrument(targets.T, frame, identified)  # the identified model's world: the instrument's
     valid = None
+    from ..model.puma560 import CONFIGS
+
+    if args.config not in CONFIGS:
+        raise UsageError(f"--config {args.config!r}: one of {', '.join(CONFIGS)}")
     if targets.q is None:
         if not is_builtin_puma(robot):
             raise UsageError(f"{targets.path}, column q1_rad: missing; nominal inverse kinematics is built in for "
                              f"the Puma 560 only, so give the controller's joint values q1_rad ... q{robot.n}_rad")
-        from ..model.puma560 import CONFIGS, puma560_ik
+        from ..model.puma560 import puma560_ik
 
-        if args.config not in CONFIGS:
-            raise UsageError(f"--config {args.config!r}: one of {', '.join(CONFIGS)}")
         # the controller's nominal IK of the flange: the targets are poses of the identified tool (the
         # measured point or frame), in the robot base frame
         T_base = np.linalg.inv(identified.base) @ T_world if identified.has_frames else T_world
@@ -98,9 +100,13 @@ def _cmd_compensate(args) -> int:
         q0, valid = puma560_ik(T_flange, config=args.config)
     else:
         q0 = targets.q
+        if args.config != "RIGHT-ABOVE-UP":
+            print(f"invcal: note: --config {args.config} is not used: {targets.path} gives the nominal joints",
+                  file=sys.stderr)
     comp = compensator(args.method, robot, identified, network, balance=args.balance, lam=args.lam,
                        iterations=args.iterations)
-    result = compensate_targets(comp, identified, T_world, np.nan_to_num(q0), targets.point_id, valid)
+    result = compensate_targets(comp, identified, T_world, np.nan_to_num(q0), targets.point_id, valid,
+                                balance_mm_per_rad=args.balance)
     result.T_desired = targets.T  # written back as given, in their frame
     if identified.tool_point:
         # identified from positions of a point: the end frame's orientation about the last link is not known

@@ -39,6 +39,10 @@ STATUS_MEANINGS = {
                       "unreachable target, or too far from the nominal joints)",
     "not_finite": "not compensated (nominal joints kept): the correction or the input is not finite",
     "ipopt:<status>": "not compensated (nominal joints kept): IPOPT did not return Solve_Succeeded",
+    "not_reached": "not compensated (nominal joints kept): IPOPT stopped at a stationary point short of the "
+                   "target (an unreachable pose)",
+    "not_improved": "not compensated (nominal joints kept): the identified model predicts the correction to miss "
+                    "the target by more than the nominal joints do (a method far outside where it holds)",
     "no_nominal_solution": "not compensated (joints left empty): the target is out of reach of the nominal "
                            "inverse kinematics in the chosen --config, within the joint limits",
 }

@@ -37,7 +37,7 @@ from ..model import symbolic
 from ..model.pose import pose_error
 from ..model.rotations import matrix_from_rotvec
 from .base import CompensationResult, Compensator, check_inputs
-from .solvers import solve_pose
+from .solvers import solve_pose, tolerances_met
 
 
 def measurement_targets(model, T_desired, q0, T_measured):
@@ -111,16 +111,21 @@ class IpoptOptimisation(Compensator, _Targets):
     """Optimisation compensation by IPOPT, one solve per point (the reference engine).
 
     The NLP ``min_q 1/2 e^T Q e``, ``e = pose_error(z, f(q))``, is built once
-    with ``z`` a parameter, and reused for every point.
+    with ``z`` a parameter, and reused for every point. A point is
+    ``"converged"`` only when IPOPT returns ``Solve_Succeeded`` *and* its
+    pose error is within ``tol_mm`` / ``tol_rad`` (weighted components);
+    a stationary point short of the target is ``"not_reached"``.
     """
 
     name = "optimisation_ipopt"
 
-    def __init__(self, model, weights=PoseWeights(), tol=1e-10, max_iter=100):
+    def __init__(self, model, weights=PoseWeights(), tol=1e-10, max_iter=100, tol_mm=1e-6, tol_rad=1e-9):
         self.model = model
         self.weights = weights
         self.tol = tol
         self.max_iter = max_iter
+        self.tol_mm = tol_mm
+        self.tol_rad = tol_rad
         q = ca.SX.sym("q", model.n)
         z = ca.SX.sym("z", 4, 4)
         fk = model.casadi_fk()
@@ -145,6 +150,11 @@ class IpoptOptimisation(Compensator, _Targets):
             status[k] = "converged" if stats["return_status"] == "Solve_Succeeded" else f"ipopt:{stats['return_status']}"
             iterations[k] = stats["iter_count"]
         residual = pose_error(z, self.model.fk(q))
+        # Solve_Succeeded means a stationary point of the cost; the target is reached only where the pose
+        # error is within the tolerances (an unreachable target's closest pose is not a compensation)
+        missed = (status == "converged") & ~tolerances_met(residual, self.weights.diagonal(), self.tol_mm,
+                                                           self.tol_rad)
+        status[missed] = "not_reached"
         return CompensationResult.build(self.name, q0, (q - q0f).reshape(batch + (n,)), status.reshape(batch),
                                         iterations.reshape(batch), residual.reshape(batch + (6,)))
 

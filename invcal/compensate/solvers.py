@@ -138,6 +138,19 @@ def _step_matrix(e, J):
     return M
 
 
+def tolerances_met(err, weights_diag, tol_mm, tol_rad) -> np.ndarray:
+    """``(N,)`` bool: pose errors ``(N, 6)`` within ``tol_mm`` / ``tol_rad`` on their weighted components.
+
+    A component with zero weight is not part of the objective, so it is not
+    judged (a position-only target has no rotation tolerance).
+    """
+    w = np.asarray(weights_diag, dtype=float)
+    pos_axes, rot_axes = w[:3] > 0, w[3:] > 0
+    err = np.asarray(err, dtype=float)
+    return (np.linalg.norm(err[:, :3][:, pos_axes], axis=1) < tol_mm) & \
+        (np.linalg.norm(err[:, 3:][:, rot_axes], axis=1) < tol_rad)
+
+
 def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-12, max_iter=50,
                damping=1e-9) -> BatchSolution:
     """Find ``q`` with ``robot.fk(q) = T_target`` for a batch, starting at ``q0``.
@@ -166,12 +179,9 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
     w = np.array([1.0, 1.0, 1.0, 2.5e5, 2.5e5, 2.5e5]) if weights_diag is None else np.asarray(weights_diag, float)
     if w.shape != (6,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
         raise ValueError(f"weights_diag must be 6 finite non-negative numbers, not all zero; got {w}")
-    pos_axes, rot_axes = w[:3] > 0, w[3:] > 0
 
     def met(err):
-        """The tolerances, on the weighted components (an unweighted one is not part of the objective)."""
-        return (np.linalg.norm(err[:, :3][:, pos_axes], axis=1) < tol_mm) & \
-            (np.linalg.norm(err[:, 3:][:, rot_axes], axis=1) < tol_rad)
+        return tolerances_met(err, w, tol_mm, tol_rad)
 
     lam = np.full(N, damping)
     iterations = np.zeros(N, dtype=int)

@@ -170,20 +170,40 @@ class Compensated:
     point_id: tuple
 
 
-def compensate_targets(comp, identified, T_desired, q_nominal, point_id, valid=None) -> Compensated:
-    """Compensate desired poses; rows without nominal joints (``valid`` false) are reported, not compensated."""
+def compensate_targets(comp, identified, T_desired, q_nominal, point_id, valid=None,
+                       balance_mm_per_rad=500.0) -> Compensated:
+    """Compensate desired poses; rows without nominal joints (``valid`` false) are reported, not compensated.
+
+    A row whose correction the identified model predicts to miss the target
+    by more than the nominal joints do (weighted pose error, ``L`` =
+    ``balance_mm_per_rad``; position only for a tool point) is not
+    compensated either: status ``"not_improved"``, nominal joints kept. A
+    fixed procedure (Newton-Raphson, Hopfield, a network) far from where it
+    holds would otherwise be reported ``"ok"``.
+    """
     N, n = q_nominal.shape
     valid = np.ones(N, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     q = np.array(q_nominal, dtype=float)
     dq = np.full((N, n), np.nan)
     status = np.full(N, "no_nominal_solution", dtype="<U40")
+    predicted = np.full((N, 6), np.nan)
     if valid.any():
         res = comp.compensate(T_desired[valid], q_nominal[valid])
         q[valid], dq[valid], status[valid] = res.q, res.dq, res.status
+        L = 0.0 if identified.tool_point else float(balance_mm_per_rad)
+
+        def score(e):
+            return np.sqrt(np.sum(e[:, :3] ** 2, axis=1) + L**2 * np.sum(e[:, 3:] ** 2, axis=1))
+
+        after = pose_error(T_desired[valid], identified.fk(q[valid]))
+        before = pose_error(T_desired[valid], identified.fk(q_nominal[valid]))
+        worse = np.isin(status[valid], ("ok", "converged")) & (score(after) > score(before))
+        idx = np.flatnonzero(valid)[worse]
+        status[idx] = "not_improved"
+        q[idx] = q_nominal[idx]
+        after[worse] = before[worse]
+        predicted[valid] = after
         dq[valid & ~np.isin(status, ("ok", "converged"))] = np.nan
-    predicted = np.full((N, 6), np.nan)
-    if valid.any():
-        predicted[valid] = pose_error(T_desired[valid], identified.fk(q[valid]))
     return Compensated(T_desired, q_nominal, q, dq, predicted, status, tuple(point_id))
 
 

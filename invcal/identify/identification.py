@@ -92,9 +92,9 @@ class NotIdentifiableError(IdentificationInputError):
 
 
 #: BFGS that stops on "precision loss" (its line search meets rounding) counts as converged only when the
-#: largest gradient entry of the objective (mm^2 per scaled variable: 1 mm, 1 mrad) is at most this: a step of
-#: 1 um or 1 urad would then change the objective by at most 1e-9 mm^2, below its rounding for these sizes.
-BFGS_PRECISION_GTOL = 1e-6
+#: quasi-Newton step still to go, ``H^-1 g`` with BFGS's inverse-Hessian estimate, is at most this in every
+#: scaled variable (1 mm, 1 mrad): 1 nm or 1 nrad, far below what any measurement determines.
+BFGS_PRECISION_STEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -582,15 +582,18 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         seconds = time.perf_counter() - t0
         success, message = bool(res.success), str(res.message)
         gradient = float(np.max(np.abs(res.jac))) if np.size(res.jac) else 0.0
-        if not success and res.status == 2 and gradient <= BFGS_PRECISION_GTOL:
-            # the line search ran into rounding at the minimum: the objective cannot decrease any more and
-            # its gradient is small; anything else that stopped short stays a failure
+        # the quasi-Newton step still to go, in scaled variables (1 mm, 1 mrad): how far the minimum is
+        step = float(np.max(np.abs(res.hess_inv @ res.jac))) if np.size(res.jac) else 0.0
+        if not success and res.status == 2 and step <= BFGS_PRECISION_STEP:
+            # the line search ran into rounding at the minimum, and the step left (which accounts for the
+            # conditioning, unlike the gradient) is below a nanometre; anything else stays a failure
             success = True
-            message = (f"converged to rounding: {message.rstrip('.')} with the gradient at {gradient:.2g} "
-                       f"(<= {BFGS_PRECISION_GTOL:g}, scaled variables)")
+            message = (f"converged to rounding: {message.rstrip('.')}; step left {step:.2g} scaled units "
+                       f"(<= {BFGS_PRECISION_STEP:g}), gradient {gradient:.2g}")
         result = _result("bfgs", model, meas, w, free, problem.delta(res.x), success, message,
                          res.nit, seconds, extra={**extra, "function_evaluations": int(res.nfev),
-                                                  "gradient_inf_norm": gradient})
+                                                  "gradient_inf_norm": gradient,
+                                                  "step_left": step})
     else:
         raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
     result = _checked(result, q, w, frames)

@@ -324,8 +324,13 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
     lines += [
         f"| `optimisation_ipopt` (IPOPT per pose) | – | – | {cost_s['optimisation_ipopt']:.0f} | – |",
         "",
-        "The network is the cheapest method, as the paper argues, and every method fits in the 25 ms cycle on this"
-        " machine, even one pose at a time. Through the batched API one pose costs Python's per-call overhead"
+        f"The cheapest method per pose in a batch is `{cost_b.idxmin()}` ({cost_b.min():.1f} µs; the paper argues"
+        f" for the pi-sigma network, here {cost_b['pisigma']:.1f} µs), and on the real-time path"
+        f" `{cost_r.idxmin()}` ({cost_r.min():.1f} µs; pi-sigma {cost_r['pisigma']:.1f} µs)."
+        + (" Every method fits in the 25 ms cycle on this machine, even one pose at a time."
+           if max(cost_s.max(), cost_r.max()) < 25_000 else
+           " Not every method fits in the 25 ms cycle one pose at a time on this machine.")
+        + " Through the batched API one pose costs Python's per-call overhead"
         " (hundreds of small numpy calls); the real-time path (`invcal.compensate.realtime.RealtimeCompensator`) compiles"
         f" each method into one CasADi expression and takes {cost_r.min():.0f}-{cost_r.max():.0f} µs per pose"
         f" (at most {100 * cost_r.max() / 25_000:.2f} % of the 25 ms cycle). `python benchmarks/run.py` compares"
@@ -336,7 +341,7 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "- The paper's real measurements: everything here runs on a simulated robot whose non-geometric errors we"
         " chose; Table 4's real-world drift is modelled, not observed.",
         "- The calibration area's location, the Euler convention and the pi-sigma input encoding are not given in"
-        " the paper; ours are documented choices (`invcal/area.py`, `invcal/pisigma.py`).",
+        " the paper; ours are documented choices (`invcal/measure/area.py`, `invcal/compensate/pisigma.py`).",
         "- The Hopfield network's stability at the singularity with Λ = 0 (see Figs. 7-9).",
         "- The circuit's millisecond settling time (see Fig. 6).",
         "",

@@ -24,6 +24,7 @@ import concurrent.futures
 import functools
 import hashlib
 import json
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -70,6 +71,11 @@ def point_key(sweep: str, seed: int, config: dict) -> str:
 def point_seed(seed: int, key: str) -> np.random.SeedSequence:
     """The point's own seed sequence, from the sweep's seed and the point's key."""
     return np.random.SeedSequence([seed, int(key[:15], 16)])
+
+
+def _ignore_sigint():
+    """Workers leave Ctrl-C to the sweep, which stops them and says what is cached (no worker tracebacks)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def execute_point(sweep: str, seed: int, key: str, config: dict) -> dict:
@@ -138,7 +144,7 @@ def run_sweep(sweep, out, seed=1996, workers=None, scheduler=None, quick=False, 
                        for k, c in todo]
             completed = as_completed(futures)
         else:
-            executor = concurrent.futures.ProcessPoolExecutor(max_workers=workers)
+            executor = concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
             futures = [executor.submit(execute_point, sweep.name, seed, k, c) for k, c in todo]
             completed = concurrent.futures.as_completed(futures)
         try:
