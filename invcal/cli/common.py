@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -77,8 +79,6 @@ def check_output_file(path, option="--out") -> Path:
     The folder may not exist yet (it is made when the file is written), but
     its nearest existing ancestor must be a writable directory.
     """
-    import os
-
     text = str(path)
     if not text.strip():
         raise UsageError(f"{option}: empty path; give a file name")
@@ -122,7 +122,6 @@ def check_output_dir(path, option="--out", may_exist=True) -> Path:
 
 
 def _check_writable_parent(path, option):
-
     parent = path.parent
     while not parent.exists():
         if parent == parent.parent:
@@ -137,9 +136,6 @@ def _check_writable_parent(path, option):
 
 def _probe(directory, path, option):
     """Create and remove a temporary file in ``directory``: the one test of writability that holds for root too."""
-    import os
-    import tempfile
-
     try:
         fd, name = tempfile.mkstemp(prefix=".invcal-probe-", dir=directory)
         os.close(fd)
@@ -169,13 +165,3 @@ def require_frame(frame, identified, identified_path):
                          "--frame instrument (the measurements' frame) or --frame base (the robot base frame, "
                          "where the nominal first joint is exact; [base] maps it into the instrument's)")
     return "instrument"
-
-
-def refuse_duplicate_ids(targets):
-    """Targets must be told apart by ``point_id`` (evaluate matches measurements to them by it)."""
-    seen = {}
-    for k, pid in enumerate(targets.point_id):
-        if pid and pid in seen:
-            raise UsageError(f"{targets.path}, row {k + 1} (line {k + 2}), column point_id: {pid!r} repeats row "
-                             f"{seen[pid] + 1}; every target needs its own point_id")
-        seen.setdefault(pid, k)

@@ -16,7 +16,6 @@ from .common import (
     is_builtin_puma,
     load_identified,
     real_number,
-    refuse_duplicate_ids,
     require_frame,
     whole_number,
 )
@@ -54,6 +53,7 @@ def _cmd_compensate(args) -> int:
     from ..compensate.base import SUCCESS_STATUSES
     from ..compensate.workflow import (
         LEARNING,
+        check_distinct_ids,
         compensate_targets,
         compensated_rows,
         compensator,
@@ -69,10 +69,6 @@ def _cmd_compensate(args) -> int:
         raise UsageError(f"--method {args.method} needs --compensator FILE (from invcal fit {args.method})")
     if args.method not in LEARNING and args.compensator is not None:
         raise UsageError(f"--compensator is for pisigma and hybrid, not {args.method}")
-    if args.iterations is not None and args.iterations < 1:
-        raise UsageError(f"--iterations must be at least 1, got {args.iterations}")
-    if not args.balance >= 0 or not np.isfinite(args.balance):
-        raise UsageError(f"--balance must be a finite number >= 0, got {args.balance}")
     robot = resolve_robot(args.robot)
     identified = load_identified(args.identified, robot, args.robot)
     frame = require_frame(args.frame, identified, args.identified)
@@ -80,7 +76,7 @@ def _cmd_compensate(args) -> int:
     if args.compensator is not None:
         network = load_compensator(args.compensator, args.method, args.identified, robot.n)
     targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
-    refuse_duplicate_ids(targets)
+    check_distinct_ids(targets)
     T_world = to_instrument(targets.T, frame, identified)  # the identified model's world: the instrument's
     valid = None
     from ..model.puma560 import CONFIGS

@@ -22,10 +22,11 @@ FRAME_SUSPICION = 10.0
 
 def _cmd_evaluate(args) -> int:
     from ..compensate.workflow import to_instrument
-    from ..evaluate.iso9283 import evaluate_measurements
+    from ..evaluate.iso9283 import evaluate_measurements, matched_targets
     from ..fileio import atomic_write_text, rows_to_csv
     from ..measure.measurements import read_measurements, read_pose_table
     from ..model.builtin import resolve_robot
+    from ..model.pose import position_error_mm
 
     if args.out is not None:
         check_output_dir(args.out)
@@ -43,9 +44,10 @@ def _cmd_evaluate(args) -> int:
         # the same measurements against the targets read in the other frame: a far better fit there
         # means the targets are in that frame (a silent error of millimetres otherwise)
         other = "base" if frame == "instrument" else "instrument"
-        alt, _ = evaluate_measurements(targets, meas, to_instrument(targets.T, other, identified))
+        idx = matched_targets(targets, meas)
+        alt = position_error_mm(to_instrument(targets.T, other, identified)[idx], meas.T)
         here = float(np.median([r["position_error_mm"] for r in rows]))
-        there = float(np.median([r["position_error_mm"] for r in alt]))
+        there = float(np.median(alt))
         if here > FRAME_SUSPICION * there and here > 0.0:
             warning = (f"the targets look like they are in the {other} frame, not the {frame} frame: median "
                        f"position error {here:.4g} mm as given, {there:.4g} mm with --frame {other}")

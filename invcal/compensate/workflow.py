@@ -233,6 +233,25 @@ def compensated_rows(c: Compensated):
     return rows
 
 
+def check_distinct_ids(table, required=False) -> None:
+    """Refuse a target table whose ``point_id``s repeat (or, ``required``, are missing), naming the row.
+
+    Measurements are matched to targets by ``point_id`` (``invcal evaluate``), so two targets of one id
+    would be confused.
+    """
+    seen = {}
+    for k, pid in enumerate(table.point_id):
+        if not pid:
+            if required:
+                raise WorkflowError(f"{table.path}, row {k + 1} (line {k + 2}), column point_id: empty; every target "
+                                    "needs its own point_id")
+            continue
+        if pid in seen:
+            raise WorkflowError(f"{table.path}, row {k + 1} (line {k + 2}), column point_id: {pid!r} repeats row "
+                                f"{seen[pid] + 1}; every target needs its own point_id")
+        seen[pid] = k
+
+
 def to_instrument(T, frame, identified=None):
     """Poses ``T`` ``(..., 4, 4)`` given in ``frame`` ("base" or "instrument") in instrument coordinates.
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compensate.workflow import WorkflowError
+from ..compensate.workflow import WorkflowError, check_distinct_ids
 from ..model.pose import orientation_error_deg, position_error_mm
 from ..model.rotations import (
     matrix_from_quaternion,
@@ -57,31 +57,39 @@ def iso9283(T_commanded, T_attained, orientation=True):
             "RP_deg": float(a.mean() + 3 * a.std(ddof=1)) if m > 1 else float("nan")}
 
 
-def evaluate_measurements(targets, meas, T_targets=None):
-    """Per-row errors and per-pose ISO 9283 figures of measurements against their targets.
-
-    Rows are matched by ``point_id``; every measured id must be a target's.
-    ``T_targets`` ``(K, 4, 4)``: the targets in the measurements' frame
-    (default ``targets.T``, see :func:`invcal.compensate.workflow.to_instrument`). Position-only
-    measurements give position figures only (orientation ``nan``).
-    """
-    T_targets = targets.T if T_targets is None else T_targets
+def matched_targets(targets, meas) -> np.ndarray:
+    """``(M,)`` index of each measured row's target, matched by ``point_id`` (distinct in the targets)."""
+    check_distinct_ids(targets, required=True)
     index = {pid: k for k, pid in enumerate(targets.point_id)}
-    if "" in index or len(index) != len(targets.point_id):
-        raise WorkflowError(f"{targets.path}: column point_id: every target needs a distinct point_id")
-    rows, per_pose = [], []
     for k, pid in enumerate(meas.point_id):
         if pid not in index:
             raise WorkflowError(f"{meas.source}, row {k + 1} (line {k + 2}), column point_id: {pid!r} is not a "
                                 f"point_id of {targets.path}")
-        Td = T_targets[index[pid]]
-        row = {"point_id": pid, "position_error_mm": float(position_error_mm(Td, meas.T[k]))}
-        if meas.orientation:
-            row["orientation_error_deg"] = float(orientation_error_deg(Td, meas.T[k]))
+    return np.array([index[pid] for pid in meas.point_id], dtype=int)
+
+
+def evaluate_measurements(targets, meas, T_targets=None):
+    """Per-row errors and per-pose ISO 9283 figures of measurements against their targets.
+
+    Rows are matched by ``point_id`` (:func:`matched_targets`). ``T_targets``
+    ``(K, 4, 4)``: the targets in the measurements' frame (default
+    ``targets.T``, see :func:`invcal.compensate.workflow.to_instrument`).
+    Position-only measurements give position figures only.
+    """
+    T_targets = targets.T if T_targets is None else T_targets
+    idx = matched_targets(targets, meas)
+    Td = T_targets[idx]
+    position = position_error_mm(Td, meas.T)
+    orientation = orientation_error_deg(Td, meas.T) if meas.orientation else None
+    rows = []
+    for k, pid in enumerate(meas.point_id):
+        row = {"point_id": pid, "position_error_mm": float(position[k])}
+        if orientation is not None:
+            row["orientation_error_deg"] = float(orientation[k])
         rows.append(row)
-    ids = list(dict.fromkeys(meas.point_id))
-    for pid in ids:
-        sel = np.array([p == pid for p in meas.point_id])
-        stats = iso9283(T_targets[index[pid]], meas.T[sel], meas.orientation)
-        per_pose.append({"point_id": pid, **stats})
+    per_pose = []
+    for j in dict.fromkeys(idx):  # each measured target once, in the order first measured
+        sel = idx == j
+        stats = iso9283(T_targets[j], meas.T[sel], meas.orientation)
+        per_pose.append({"point_id": targets.point_id[j], **stats})
     return rows, per_pose
