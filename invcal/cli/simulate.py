@@ -24,10 +24,6 @@ def _cmd_simulate(args) -> int:
         parse_points(args.points)
     except ValueError as exc:
         raise UsageError(f"--points {args.points}: {exc}") from None
-    if not (args.scale > 0 and np.isfinite(args.scale)):
-        raise UsageError(f"--scale must be a positive number, got {args.scale}")
-    if args.repeat < 1:
-        raise UsageError(f"--repeat must be at least 1, got {args.repeat}")
     config = SimulationConfig()
     if args.instrument == "tracker":
         from ..measure.simulation import tracker_setup
@@ -77,12 +73,12 @@ def _repeat(robot, q, point_id, repeat, seed):
 
 def _simulate_joints(args, config):
     """Measurements of the simulated Puma 560 at the joint values of a CSV (e.g. invcal compensate's output)."""
-    from ..measure.measurements import MeasurementFileError, Measurements
+    from ..measure.measurements import MeasurementFileError, Measurements, read_joint_table
     from ..measure.simulation import SimulatedRobot
     from ..model.puma560 import puma560
 
     robot = puma560()
-    q, ids = _read_joint_columns(args.joints, robot)
+    q, ids = read_joint_table(args.joints, robot)
     sim = SimulatedRobot(config, robot)
     ok = np.all(np.isfinite(q), axis=1)
     if not ok.any():
@@ -92,67 +88,6 @@ def _simulate_joints(args, config):
         return _repeat(sim, q, ids, args.repeat, args.seed), int((~ok).sum())
     rng = np.random.default_rng(args.seed)
     return Measurements(q, sim.measure(q, rng), ids, "simulation", sim.orientation), int((~ok).sum())
-
-
-def _read_joint_columns(path, robot):
-    """``q1_rad ... qn_rad`` and ``point_id`` of a CSV; empty or NaN joint values mark rows to skip."""
-    import csv
-    import io
-
-    from ..fileio import read_user_text
-    from ..measure.measurements import MeasurementFileError, csv_delimiter
-
-    text = read_user_text(path, "joint file", MeasurementFileError, encoding="utf-8-sig")
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=csv_delimiter(text, path))
-    header = [h.strip() for h in next(reader, [])]
-    if not header:
-        raise MeasurementFileError(f"{path}: the file is empty (a header line is needed)")
-    dup = next((h for h in header if header.count(h) > 1), None)
-    if dup is not None:
-        raise MeasurementFileError(f"{path}, line 1, column {dup}: appears twice in the header")
-    cols = [f"q{j}_rad" for j in range(1, robot.n + 1)]
-    missing = [c for c in cols if c not in header]
-    if missing:
-        raise MeasurementFileError(f"{path}, column {missing[0]}: missing column")
-    index = {h: k for k, h in enumerate(header)}
-    q, ids = [], []
-    for r, fields in enumerate(reader, start=1):
-        if not fields or all(not f.strip() for f in fields):
-            continue
-        if len(fields) != len(header):
-            raise MeasurementFileError(f"{path}, row {r} (line {r + 1}): has {len(fields)} fields, the header has "
-                                       f"{len(header)}")
-        values = []
-        for c in cols:
-            cell = fields[index[c]].strip()
-            try:
-                v = float(cell) if cell else np.nan  # empty: a row without joints (compensate's no solution)
-            except ValueError:
-                raise MeasurementFileError(f"{path}, row {r} (line {r + 1}), column {c}: not a number: "
-                                           f"{cell!r}") from None
-            if np.isinf(v):
-                raise MeasurementFileError(f"{path}, row {r} (line {r + 1}), column {c}: not finite: {cell!r}")
-            values.append(v)
-        q.append(values)
-        ids.append(fields[index["point_id"]].strip() if "point_id" in index and fields[index["point_id"]].strip()
-                   else str(r))
-    if not q:
-        raise MeasurementFileError(f"{path}: no data rows")
-    q = np.array(q)
-    partial = np.flatnonzero(np.isnan(q).any(axis=1) & ~np.isnan(q).all(axis=1))
-    if partial.size:
-        r = int(partial[0])
-        c = int(np.flatnonzero(np.isnan(q[r]))[0])
-        raise MeasurementFileError(f"{path}, row {r + 1} (line {r + 2}), column q{c + 1}_rad: empty while other joints "
-                                   "of the row have values (a row is skipped only when all its joints are empty)")
-    finite = np.isfinite(q)
-    outside = np.argwhere(finite & ((q < robot.lower) | (q > robot.upper)))
-    if outside.size:
-        r, j = outside[0]
-        lo, hi = np.degrees(robot.lower[j]), np.degrees(robot.upper[j])
-        raise MeasurementFileError(f"{path}, row {r + 1} (line {r + 2}), column q{j + 1}_rad: joint value "
-                                   f"{q[r, j]:.6g} rad is outside the limits [{lo:.6g}, {hi:.6g}] deg")
-    return q, tuple(ids)
 
 
 def register(sub) -> None:
@@ -173,7 +108,8 @@ def register(sub) -> None:
     simulate.add_argument("--seed", type=whole_number(0), default=0, help="random seed (default 0)")
     simulate.add_argument("--points", default="grid", metavar="grid|random:N",
                           help="the 3x4x3x2x2x2 grid (default) or N random poses in the area")
-    simulate.add_argument("--scale", type=real_number(positive=True, maximum=100.0), default=1.0, help="scale of the calibration area (default 1)")
+    simulate.add_argument("--scale", type=real_number(positive=True, maximum=100.0), default=1.0,
+                          help="scale of the calibration area (default 1; at most 100)")
     simulate.add_argument("--geometric-only", action="store_true",
                           help="true robot with Table 2 errors only: no compliance, transmission error or noise")
     simulate.add_argument("--joints", metavar="FILE.csv",

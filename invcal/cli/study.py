@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import UsageError, check_output_dir, whole_number
+from .common import check_output_dir, whole_number
 
 
 def _cmd_reproduce(args) -> int:
@@ -21,8 +21,6 @@ def _cmd_sweep(args) -> int:
     from ..sweep.engine import run_sweep
     from ..sweep.report import SUMMARIES
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {args.workers}")
     check_output_dir(args.out)
     run = run_sweep(SWEEPS[args.name], args.out, args.seed, workers=args.workers, scheduler=args.scheduler,
                     quick=args.quick)

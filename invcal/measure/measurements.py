@@ -367,3 +367,58 @@ def measurements_to_csv(meas: Measurements) -> str:
 def write_measurements(path, meas: Measurements) -> None:
     """Write a measurement file atomically."""
     atomic_write_text(path, measurements_to_csv(meas))
+
+
+def read_joint_table(path, robot):
+    """The joint values ``q1_rad ... qn_rad`` (and ``point_id``) of a CSV, e.g. ``invcal compensate``'s output.
+
+    A row whose joint cells are all empty (a target ``compensate`` found no
+    nominal solution for) is kept as NaN, for the caller to skip; a row with
+    only some empty is refused, like every other fault, naming the row and
+    column.
+
+    Returns
+    -------
+    q : ndarray, shape (M, n)
+        rad; NaN rows where the joints are empty.
+    point_id : tuple of str
+        The file's ``point_id`` or, where it has none, the row number.
+    """
+    path = Path(path)
+    text = read_user_text(path, "joint file", MeasurementFileError, encoding="utf-8-sig")
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=csv_delimiter(text, path))
+    header = [h.strip() for h in next(reader, [])]
+    if not header:
+        _fail(path, None, None, "the file is empty (a header line is needed)")
+    dup = next((h for h in header if header.count(h) > 1), None)
+    if dup is not None:
+        _fail(path, None, dup, "appears twice in the header")
+    cols = [f"q{j}_rad" for j in range(1, robot.n + 1)]
+    missing = [c for c in cols if c not in header]
+    if missing:
+        _fail(path, None, missing[0], "missing column")
+    index = {h: k for k, h in enumerate(header)}
+    q, ids = [], []
+    for r, fields in enumerate(reader, start=1):
+        if not fields or all(not f.strip() for f in fields):
+            continue
+        if len(fields) != len(header):
+            _fail(path, r, None, f"has {len(fields)} fields, the header has {len(header)}")
+        cells = [fields[index[c]].strip() for c in cols]
+        if any(cells) and not all(cells):
+            c = cols[cells.index("")]
+            _fail(path, r, c, "empty while other joints of the row have values (a row is skipped only when all "
+                  "its joints are empty)")
+        empty = not any(cells)
+        q.append([np.nan] * len(cols) if empty else [_parse_float(cell, path, r, c) for cell, c in zip(cells, cols)])
+        pid = fields[index["point_id"]].strip() if "point_id" in index else ""
+        ids.append(pid or str(r))
+    if not q:
+        _fail(path, None, None, "no data rows")
+    q = np.array(q)
+    outside = np.argwhere(np.isfinite(q) & ((q < robot.lower) | (q > robot.upper)))
+    if outside.size:
+        r, j = outside[0]
+        lo, hi = np.degrees(robot.lower[j]), np.degrees(robot.upper[j])
+        _fail(path, r + 1, cols[j], f"joint value {q[r, j]:.6g} rad is outside the limits [{lo:.6g}, {hi:.6g}] deg")
+    return q, tuple(ids)
