@@ -34,3 +34,24 @@ def random_robot(rng, n=6, offsets=True):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+def write_targets(path, T, q=None, ids=None, delimiter=","):
+    """A targets CSV: ``point_id``, the poses ``T`` ``(K, 4, 4)`` (mm, unit quaternions) and, with ``q``,
+    the controller's joints ``(K, n)`` (rad); floats at full precision (``repr``)."""
+    from pathlib import Path
+
+    from invcal.model.rotations import quaternion_from_matrix
+
+    quat = quaternion_from_matrix(T[:, :3, :3])
+    header = ["point_id", "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"]
+    if q is not None:
+        header += [f"q{j + 1}_rad" for j in range(q.shape[1])]
+    lines = [delimiter.join(header)]
+    for k in range(len(T)):
+        values = [ids[k] if ids else f"t{k + 1}", *(repr(float(v)) for v in T[k, :3, 3]),
+                  *(repr(float(v)) for v in quat[k])]
+        if q is not None:
+            values += [repr(float(v)) for v in q[k]]
+        lines.append(delimiter.join(values))
+    Path(path).write_text("\n".join(lines) + "\n")

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import write_targets
 
 from invcal import DHRobot, puma560
 from invcal.cli import main
@@ -17,23 +18,8 @@ from invcal.measure.measurements import (
     read_pose_table,
     write_measurements,
 )
-from invcal.model.rotations import quaternion_from_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def write_targets(path, T, ids=None, q=None, delimiter=","):
-    quat = quaternion_from_matrix(T[:, :3, :3])
-    header = ["point_id", "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"]
-    if q is not None:
-        header += [f"q{j + 1}_rad" for j in range(q.shape[1])]
-    lines = [delimiter.join(header)]
-    for k in range(len(T)):
-        values = [ids[k] if ids else f"t{k + 1}", *map(repr, map(float, T[k, :3, 3])), *map(repr, map(float, quat[k]))]
-        if q is not None:
-            values += [repr(float(v)) for v in q[k]]
-        lines.append(delimiter.join(values))
-    Path(path).write_text("\n".join(lines) + "\n")
 
 
 def refused(capsys, code, *fragments):

@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import write_targets
 
 from invcal import puma560
 from invcal.cli import main
@@ -29,14 +30,7 @@ from invcal.measure.simulation import (
     tracker_setup,
 )
 from invcal.model.robot import DHRobot
-from invcal.model.rotations import matrix_from_rotvec, quaternion_from_matrix
-
-
-def write_targets(path, T):
-    quat = quaternion_from_matrix(T[:, :3, :3])
-    rows = [{"point_id": f"t{k + 1}", **dict(zip(("x_mm", "y_mm", "z_mm"), map(float, T[k, :3, 3]))),
-             **dict(zip(("qw", "qx", "qy", "qz"), map(float, quat[k])))} for k in range(len(T))]
-    pd.DataFrame(rows).to_csv(path, index=False, float_format="%.17g")
+from invcal.model.rotations import matrix_from_rotvec
 
 
 def rigid(rng, distance=3000.0):

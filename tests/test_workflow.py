@@ -4,25 +4,12 @@ import numpy as np
 import pandas as pd
 import pinocchio as pin
 import pytest
+from conftest import write_targets
 
 from invcal import DHRobot, puma560
 from invcal.cli import build_parser, main
 from invcal.evaluate.iso9283 import iso9283
 from invcal.measure.measurements import Measurements, write_measurements
-from invcal.model.rotations import quaternion_from_matrix
-
-
-def write_targets(path, T, q=None, ids=None):
-    rows = []
-    quat = quaternion_from_matrix(T[:, :3, :3])
-    for k in range(len(T)):
-        row = {"point_id": ids[k] if ids else f"t{k + 1}"}
-        row.update(dict(zip(("x_mm", "y_mm", "z_mm"), map(float, T[k, :3, 3]))))
-        row.update(dict(zip(("qw", "qx", "qy", "qz"), map(float, quat[k]))))
-        if q is not None:
-            row.update({f"q{j + 1}_rad": float(q[k, j]) for j in range(q.shape[1])})
-        rows.append(row)
-    pd.DataFrame(rows).to_csv(path, index=False, float_format="%.17g")
 
 
 def three_parallel_axes():
