@@ -57,8 +57,7 @@ from ..model import symbolic
 from ..model.parameters import N_COLUMNS, N_FRAME
 from ..model.pose import pose_error
 from ..model.robot import DHRobot
-from .identifiability import (  # the scales are re-exported: they were defined here
-    ANGLE_SCALE_RAD,  # noqa: F401
+from .identifiability import (
     LENGTH_SCALE_MM,
     RANK_TOL,
     identifiability,
