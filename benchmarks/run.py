@@ -48,6 +48,18 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
 ``reproduce``
     Wall time of ``invcal reproduce`` (``--quick`` with this script's
     ``--quick``) in a fresh process.
+``tracker_convergence``
+    Small-workspace laser-tracker identification (every joint within
+    ±17.5° of a centre pose, 150 positions, 7 µm noise, the reflector 0.36 mm
+    off the flange axis 250 mm out, the tracker 2-3 m away), where the last
+    link's errors are nearly redundant, on four arms (Puma 560, KUKA-like 6R,
+    iiwa-like 7R, YuMi-like 7R with link offsets; one fixed seed each): the
+    library's old default (exact Hessian, no prior) against ``invcal
+    identify``'s defaults (Gauss-Newton Hessian, the default prior, noise
+    from the fit). ``us_per_point``: IPOPT solve time per measured position
+    (one run of the old path, the median of repeats of the new);
+    ``max_residual_mm``: RMS error at 100 held-out poses against the
+    noise-free truth; ``iterations``: IPOPT iterations over all solves.
 
 Writes the CSV (``task, method, points, us_per_point, max_residual_mm``,
 then ``baseline, speedup, target, target_met, iterations, note, machine``), a JSON
@@ -448,9 +460,140 @@ def task_reproduce(ctx):
                 target="<= 120 s", target_met=seconds <= 120.0, note=f"{seconds:.1f} s wall, fresh process")]
 
 
+#: ``task_tracker_convergence``'s arms: (nominal robot, centre pose in deg, seed). The seeds (of the diagnosis'
+#: stream, see ``_tracker_case``) are ones where the old default struggles, like the user's two 7-joint arms
+#: (214 and 785 iterations, the tool 38 mm off).
+TRACKER_ARMS = {
+    "puma560": ("puma560", (15.0, -40.0, 160.0, 20.0, 50.0, 10.0), 11),
+    "kuka_like_6r": ("kuka", (10.0, -60.0, 80.0, 15.0, 45.0, -20.0), 21),
+    "iiwa_like_7r": ("iiwa", (10.0, 35.0, -15.0, -70.0, 20.0, 50.0, 10.0), 12),
+    "yumi_like_7r": ("yumi", (10.0, -40.0, 30.0, 30.0, 20.0, 40.0, 10.0), 12),
+}
+
+
+def _tracker_nominal(kind):
+    """The nominal arm of ``TRACKER_ARMS`` (standard D-H, mm and rad)."""
+    import invcal
+
+    deg = np.pi / 180
+    if kind == "puma560":
+        return invcal.puma560()
+    if kind == "kuka":  # KUKA KR16-like, joints 2 and 3 parallel
+        return invcal.DHRobot(a=[260.0, 680.0, 35.0, 0.0, 0.0, 0.0], d=[675.0, 0.0, 0.0, 670.0, 0.0, 115.0],
+                              alpha=np.array([-90.0, 0.0, 90.0, -90.0, 90.0, 0.0]) * deg,
+                              theta_offset=np.array([0.0, -90.0, 0.0, 0.0, 0.0, 0.0]) * deg,
+                              lower=np.array([-185, -155, -130, -350, -130, -350]) * deg,
+                              upper=np.array([185, 35, 154, 350, 130, 350]) * deg, name="kuka_like")
+    if kind == "iiwa":  # KUKA LBR iiwa 14-like: a = 0, alternating twists
+        return invcal.DHRobot(a=[0.0] * 7, d=[360.0, 0.0, 420.0, 0.0, 400.0, 0.0, 126.0],
+                              alpha=np.array([-90.0, 90.0, 90.0, -90.0, -90.0, 90.0, 0.0]) * deg,
+                              lower=np.array([-170, -120, -170, -120, -170, -120, -175]) * deg,
+                              upper=np.array([170, 120, 170, 120, 170, 120, 175]) * deg, name="iiwa_like")
+    # one arm of an ABB YuMi-like dual-arm robot: link offsets a != 0
+    return invcal.DHRobot(a=[30.0, 30.0, 40.5, 40.5, 27.0, 27.0, 0.0], d=[166.0, 0.0, 251.5, 0.0, 265.0, 0.0, 36.0],
+                          alpha=np.array([-90.0, 90.0, -90.0, -90.0, -90.0, 90.0, 0.0]) * deg,
+                          lower=np.full(7, -168.0) * deg, upper=np.full(7, 168.0) * deg, name="yumi_like")
+
+
+def _tracker_case(kind, centre_deg, seed, M=150, M_hold=100, half_range_deg=17.5, sigma_mm=0.007,
+                  reflector=(0.2, -0.3, 250.0), tool_error_mm=3.0):
+    """A simulated small-workspace tracker data set: the nominal model as ``invcal identify`` prepares it
+    (``.with_hayati()``, the nominal tool point a few mm off the true one), the measurements and held-out poses.
+
+    The true robot: the nominal one with random D-H errors (lengths 0.1-1 mm, angles 0.01-0.1°, random signs),
+    a base 2-3 m from the tracker at a uniformly random rotation, and the reflector at ``reflector`` in the
+    flange frame. The random stream is the tracker diagnosis' (a random reflector is drawn and replaced), so
+    a seed gives the same data set as there.
+    """
+    from invcal.measure.measurements import Measurements
+    from invcal.measure.simulation import random_rotvec
+    from invcal.model.rotations import matrix_from_rotvec
+
+    def rigid(p, R):
+        X = np.eye(4)
+        X[:3, :3], X[:3, 3] = R, p
+        return X
+
+    rng = np.random.default_rng(seed)
+    nominal = _tracker_nominal(kind)
+    n = nominal.n
+    err = np.zeros((n, 4))
+    err[:, [0, 1]] = rng.uniform(0.1, 1.0, (n, 2)) * rng.choice([-1, 1], (n, 2))
+    err[:, [2, 3]] = np.radians(rng.uniform(0.01, 0.1, (n, 2))) * rng.choice([-1, 1], (n, 2))
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    B = rigid(direction * rng.uniform(2000.0, 3000.0), matrix_from_rotvec(random_rotvec(rng)))
+    rng.normal(size=3)  # the diagnosis' random reflector, replaced by ``reflector``
+    x = np.asarray(reflector, dtype=float)
+    truth = nominal.with_errors(err).with_frames(B, rigid(x, np.eye(3)), tool_point=True)
+    centre, h = np.radians(centre_deg), np.radians(half_range_deg)
+    q = centre + rng.uniform(-h, h, (M, n))
+    q_hold = centre + rng.uniform(-h, h, (M_hold, n))
+    T = np.full((M, 4, 4), np.nan)
+    T[:, 3] = [0.0, 0.0, 0.0, 1.0]
+    T[:, :3, 3] = truth.fk(q)[:, :3, 3] + rng.normal(0.0, sigma_mm, (M, 3))
+    meas = Measurements(q, T, tuple(str(i) for i in range(M)), f"sim-tracker-{kind}-{seed}", orientation=False)
+    p_hold_true = truth.fk(q_hold)[:, :3, 3]
+    p_hold_meas = p_hold_true + rng.normal(0.0, sigma_mm, p_hold_true.shape)
+    x_nominal = x + rng.normal(size=3) / np.sqrt(3) * tool_error_mm
+    model = nominal.with_hayati().with_frames(None, rigid(x_nominal, np.eye(3)), tool_point=True)
+    return {"model": model, "meas": meas, "q_hold": q_hold, "p_hold_true": p_hold_true,
+            "p_hold_meas": p_hold_meas, "tool_true": x}
+
+
+def task_tracker_convergence(ctx):
+    """Small-workspace tracker identification: the old default (exact Hessian, no prior) against ``invcal
+    identify``'s defaults (Gauss-Newton, the default prior, empirical-Bayes noise), per arm of ``TRACKER_ARMS``."""
+    from invcal.cli import build_parser
+    from invcal.cli.identify import prior_choice
+    from invcal.identify.identification import PoseWeights, identify
+
+    # the CLI's own defaults, parsed from a command line without options (nothing is read or run)
+    cli = build_parser().parse_args(["identify", "robot.toml", "tracker.csv", "--out", "identified"])
+    # --quick: the old path stops at 300 iterations (it may run to the library's 3000 otherwise)
+    old_max_iter = 300 if ctx.quick else 3000
+    rows = []
+    for arm, (kind, centre, seed) in TRACKER_ARMS.items():
+        case = _tracker_case(kind, centre, seed)
+        model, meas = case["model"], case["meas"]
+        M = len(meas.q)
+
+        old = {"frames": True, "max_iter": old_max_iter}  # identify()'s own defaults otherwise
+        new = {"weights": PoseWeights(cli.balance), "method": cli.method, "frames": not cli.no_frames,
+               "tool": cli.tool, "prior_sd": prior_choice(cli, model.error_names(True)), "noise_mm": cli.noise_mm,
+               "loss": cli.loss, "loss_scale_mm": cli.loss_scale, "hessian": cli.hessian}  # as _cmd_identify calls it
+        pair = []
+        for method, options, repeats in ((f"{arm}_exact_no_prior", old, 1),
+                                         (f"{arm}_cli_default", new, max(1, ctx.size["repeats"] // 5))):
+            runs = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                res = identify(model, meas, **options)
+                runs.append((res.time_s, time.perf_counter() - t0))
+            solve_s, wall_s = (float(np.median(v)) for v in zip(*runs))
+            pred = res.robot.fk(case["q_hold"])[:, :3, 3]
+            rms_true = float(np.sqrt(np.mean(np.sum((pred - case["p_hold_true"]) ** 2, axis=1))))
+            rms_meas = float(np.sqrt(np.mean(np.sum((pred - case["p_hold_meas"]) ** 2, axis=1))))
+            drift = float(np.linalg.norm(res.robot.tool[:3, 3] - case["tool_true"]))
+            rounds = len(res.extra.get("rounds", [])) or 1
+            note = (f"{res.status}; solve {solve_s:.2f} s of a {wall_s:.2f} s identify() call (the rest: registration, "
+                    f"free set, problem set-up, posterior); held-out RMS {1e3 * rms_true:.2f} um vs truth, "
+                    f"{1e3 * rms_meas:.2f} um vs measured; tool point {drift:.2f} mm from the truth; "
+                    f"{int(res.free.sum())} parameters, {rounds} solve{'s' if rounds > 1 else ''}, seed {seed}")
+            extra = {"iterations": res.iterations, "note": note}
+            if options is new:
+                extra.update(target="<= 50 iterations, <= 5 s a call", target_met=bool(
+                    res.success and res.iterations <= 50 and wall_s <= 5.0))
+            else:
+                extra["note"] += f"; max_iter {old_max_iter}"
+            pair.append(row("tracker_convergence", method, M, 1e6 * solve_s / M, rms_true, **extra))
+        rows += relate(pair, pair[0]["method"])
+    return rows
+
+
 TASKS = {"fk_jacobian": task_fk_jacobian, "rotations": task_rotations, "inverse": task_inverse, "hopfield": task_hopfield,
          "pisigma": task_pisigma, "identification": task_identification, "single_point": task_single_point,
-         "reproduce": task_reproduce}
+         "reproduce": task_reproduce, "tracker_convergence": task_tracker_convergence}
 
 
 # --------------------------------------------------------------------------- output

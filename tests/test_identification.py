@@ -221,7 +221,7 @@ def test_identify_command(tmp_path, capsys):
     out = tmp_path / "id"
     assert main(["identify", "puma560", str(m), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["identified.toml", "parameters.csv", "report.md",
-                                                     "residuals.csv"]
+                                                     "residuals.csv", "summary.json"]
     from invcal import DHRobot
 
     robot = DHRobot.load(out / "identified.toml")
@@ -251,7 +251,7 @@ def test_identify_command_failures_write_nothing_or_the_report_only(tmp_path, mo
     assert main(["identify", "puma560", str(m), "--out", str(out)]) == 1
     # a failed solve writes its report only, which says why; never identified.toml
     assert "Maximum_Iterations_Exceeded" in capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
+    assert sorted(p.name for p in out.iterdir()) == ["report.md", "summary.json"]
 
 
 def test_identify_command_on_another_robot(tmp_path):

@@ -5,6 +5,7 @@ should (the free set's condition number, large moves, what "before" means, what 
 Small simulated data throughout (40-60 poses), so the whole file runs in well under a minute.
 """
 
+import json
 import os
 import signal
 import subprocess
@@ -162,8 +163,9 @@ def test_a_failed_solve_writes_only_the_report(files, tmp_path, monkeypatch, cap
     out = tmp_path / "id"
     assert main(["identify", "puma560", str(files["dir"] / "cmm.csv"), "--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert "Maximum_Iterations_Exceeded" in err and "only" in err and "report.md was written" in err
-    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
+    assert "Maximum_Iterations_Exceeded" in err and "only" in err and "were written (they say why)" in err
+    assert sorted(p.name for p in out.iterdir()) == ["report.md", "summary.json"]
+    assert json.loads((out / "summary.json").read_text())["success"] is False
     report = (out / "report.md").read_text()
     assert "The identification failed (Maximum_Iterations_Exceeded)" in report and "no `identified.toml`" in report
 

@@ -31,11 +31,33 @@ def whole_number(minimum=0):
     return parse
 
 
+def add_link_options(parser) -> None:
+    """``--base-link`` and ``--tip-link``: where a URDF robot's chain starts and ends."""
+    parser.add_argument("--base-link", metavar="LINK", default=None,
+                        help="URDF robots: the link the chain starts from (default: the root link)")
+    parser.add_argument("--tip-link", metavar="LINK", default=None,
+                        help="URDF robots: the link the chain ends at, whose frame the markers or tool are in "
+                        "(default: the only leaf link; required when the tree has several)")
+
+
+def robot_from_args(name_or_path, args):
+    """The robot a command names: a built-in name, a TOML robot file, or a URDF with ``--base-link/--tip-link``."""
+    from ..model.builtin import resolve_robot
+
+    return resolve_robot(name_or_path, getattr(args, "base_link", None), getattr(args, "tip_link", None))
+
+
 def load_identified(path, robot, robot_arg=None):
     """The identified robot file, checked against the nominal robot (``robot_arg``: what ``--robot`` said)."""
-    from ..model.robot import DHRobot
+    from ..model.robotfile import load_robot
 
-    identified = DHRobot.load(path)
+    identified = load_robot(path)
+    if identified.n == robot.n and tuple(robot.joint_units) != tuple(identified.joint_units):
+        j = next(k for k in range(robot.n) if robot.joint_units[k] != identified.joint_units[k])
+        kind = {"rad": "revolute", "mm": "prismatic"}
+        raise UsageError(f"{path}: joint {j + 1} of the identified robot is {kind[identified.joint_units[j]]}, but "
+                         f"of the nominal robot (--robot {robot_arg or robot.name}) {kind[robot.joint_units[j]]}; "
+                         "give the robot it was identified with")
     if identified.n != robot.n:
         raise UsageError(f"{path}: the identified robot has {identified.n} joints, but the nominal robot "
                          f"(--robot {robot_arg or robot.name}) has {robot.n}; identify with that robot, "
@@ -67,7 +89,10 @@ def real_number(minimum=None, positive=False, maximum=None):
 
 def is_builtin_puma(robot) -> bool:
     from ..model.puma560 import puma560
+    from ..model.robot import DHRobot
 
+    if not isinstance(robot, DHRobot):
+        return False
     ref = puma560()
     return (robot.n == 6 and np.array_equal(robot.parameter_table, ref.parameter_table)
             and not robot.hayati.any() and not robot.has_frames)

@@ -12,11 +12,13 @@ from ..errors import EXIT_INPUT, EXIT_OK, EXIT_PARTIAL
 from .common import (
     FRAME_HELP,
     UsageError,
+    add_link_options,
     check_output_file,
     is_builtin_puma,
     load_identified,
     real_number,
     require_frame,
+    robot_from_args,
     whole_number,
 )
 
@@ -35,10 +37,9 @@ METHOD_CHOICES = tuple(METHOD_HELP)
 def _cmd_fit(args) -> int:
     from ..compensate.workflow import fit_compensator, save_compensator
     from ..measure.measurements import read_measurements
-    from ..model.builtin import resolve_robot
 
     check_output_file(args.out)
-    robot = resolve_robot(args.robot)
+    robot = robot_from_args(args.robot, args)
     identified = load_identified(args.identified, robot, args.robot)
     meas = read_measurements(args.measurements, robot)
     doc = fit_compensator(args.method, robot, identified, args.identified, meas, training=args.training,
@@ -61,43 +62,51 @@ def _cmd_compensate(args) -> int:
         to_instrument,
     )
     from ..fileio import atomic_write_text, rows_to_csv
-    from ..measure.measurements import read_pose_table
-    from ..model.builtin import resolve_robot
+    from ..measure.measurements import joint_column_names, read_pose_table
+    from ..model.chain import SerialChain
 
     check_output_file(args.out)
     if args.method in LEARNING and args.compensator is None:
         raise UsageError(f"--method {args.method} needs --compensator FILE (from invcal fit {args.method})")
     if args.method not in LEARNING and args.compensator is not None:
-        raise UsageError(f"--compensator is for pisigma and hybrid, not {args.method}")
-    robot = resolve_robot(args.robot)
+        raise UsageError(f"--compensator {args.compensator}: a fitted network is for --method pisigma and hybrid, "
+                         f"not {args.method}")
+    robot = robot_from_args(args.robot, args)
+    if isinstance(robot, SerialChain) and args.config is not None:
+        raise UsageError(f"--config {args.config}: the branches of the Puma 560's closed-form inverse kinematics; "
+                         f"--robot {args.robot} is a serial chain of {robot.n} joints without one, so drop --config "
+                         "and give the controller's joint values in the targets")
+    config = "RIGHT-ABOVE-UP" if args.config is None else args.config
     identified = load_identified(args.identified, robot, args.robot)
     frame = require_frame(args.frame, identified, args.identified)
     network = None
     if args.compensator is not None:
-        network = load_compensator(args.compensator, args.method, args.identified, robot.n)
+        network = load_compensator(args.compensator, args.method, args.identified, robot.n, robot.joint_units)
     targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
     check_distinct_ids(targets)
     T_world = to_instrument(targets.T, frame, identified)  # the identified model's world: the instrument's
     valid = None
     from ..model.puma560 import CONFIGS
 
-    if args.config not in CONFIGS:
-        raise UsageError(f"--config {args.config!r}: one of {', '.join(CONFIGS)}")
+    if config not in CONFIGS:
+        raise UsageError(f"--config {config!r}: one of {', '.join(CONFIGS)}")
     if targets.q is None:
         if not is_builtin_puma(robot):
-            raise UsageError(f"{targets.path}, column q1_rad: missing; nominal inverse kinematics is built in for "
-                             f"the Puma 560 only, so give the controller's joint values q1_rad ... q{robot.n}_rad")
+            columns = joint_column_names(robot.joint_units)
+            raise UsageError(f"{targets.path}, column {columns[0]}: missing; nominal inverse kinematics is built in "
+                             f"for the Puma 560 only, not for --robot {args.robot}, so give the controller's joint "
+                             f"values {columns[0]} ... {columns[-1]}")
         from ..model.puma560 import puma560_ik
 
         # the controller's nominal IK of the flange: the targets are poses of the identified tool (the
         # measured point or frame), in the robot base frame
         T_base = np.linalg.inv(identified.base) @ T_world if identified.has_frames else T_world
         T_flange = T_base @ np.linalg.inv(identified.tool) if identified.has_frames else T_base
-        q0, valid = puma560_ik(T_flange, config=args.config)
+        q0, valid = puma560_ik(T_flange, config=config)
     else:
         q0 = targets.q
-        if args.config != "RIGHT-ABOVE-UP":
-            print(f"invcal: note: --config {args.config} is not used: {targets.path} gives the nominal joints",
+        if config != "RIGHT-ABOVE-UP":
+            print(f"invcal: note: --config {config} is not used: {targets.path} gives the nominal joints",
                   file=sys.stderr)
     comp = compensator(args.method, robot, identified, network, balance=args.balance, lam=args.lam,
                        iterations=args.iterations)
@@ -142,10 +151,13 @@ def register(sub) -> None:
                      help="pisigma: networks from nominal joints to corrections; hybrid: the same on what the "
                           "identified model's own correction leaves")
     fit.add_argument("--robot", required=True, metavar="ROBOT",
-                     help="the nominal robot: a robot file or a built-in name (puma560)")
+                     help="the nominal robot: a robot file, a URDF (with --base-link / --tip-link) or a built-in name "
+                          "(puma560)")
+    add_link_options(fit)
     fit.add_argument("--identified", required=True, metavar="IDENTIFIED.toml", help="from invcal identify")
     fit.add_argument("--measurements", required=True, metavar="M.csv",
-                     help="measured full poses (with qw, qx, qy, qz) at commanded joints q1_rad ...")
+                     help="measured full poses (with qw, qx, qy, qz) at commanded joints q1_rad ... (qK_mm for a "
+                          "prismatic joint K)")
     fit.add_argument("--out", required=True, metavar="FILE.json", help="the compensator file to write (must not "
                      "exist)")
     fit.add_argument("--training", choices=("lm", "lms"), default="lm",
@@ -164,10 +176,13 @@ def register(sub) -> None:
         description="Read desired poses of the tool (the identified [tool]: the measured point or frame; the "
         "flange without one) as x_mm, y_mm, z_mm, qw, qx, qy, qz in the robot base frame (--frame base, the "
         "identified [base] maps them into the instrument's) or in the instrument frame (--frame instrument), and "
-        "the controller's nominal joint values (q1_rad ...; for the built-in Puma 560 they may be left out and "
-        "come from its inverse kinematics in --config); write each row again with the corrected q1_rad ..., "
-        "dq1_rad ..., the residual the identified model predicts, and a status. A row that could not be "
-        "compensated keeps its nominal joint values and says why in its status.",
+        "the controller's nominal joint values (q1_rad ...; qK_mm for a prismatic joint K; for the built-in Puma "
+        "560 they may be left out and come from its inverse kinematics in --config); write each row again with the "
+        "corrected q1_rad ..., dq1_rad ... (qK_mm, dqK_mm for a prismatic joint), the residual the identified model "
+        "predicts, and a status. A row that could not be compensated keeps its nominal joint values and says why "
+        "in its status. The robot may be any serial chain (a URDF with --base-link / --tip-link, a placement-form "
+        "robot file); a redundant one (more than six joints) gets the least-norm correction, a prismatic joint's "
+        "mm counting as 1/500 rad.",
         epilog="row statuses:\n" + "\n".join(f"  {k}: {v}" for k, v in STATUS_MEANINGS.items())
         + f"\n\nexit status {EXIT_OK} when every target was compensated, {EXIT_PARTIAL} when some were not (the "
         f"file is written, those rows say why), {EXIT_INPUT} for bad input (nothing written).\n\n"
@@ -177,7 +192,9 @@ def register(sub) -> None:
         "--targets base_targets.csv --out corrected.csv",
     )
     comp.add_argument("--robot", required=True, metavar="ROBOT",
-                      help="the nominal robot (the controller's model): a robot file or a built-in name (puma560)")
+                      help="the nominal robot (the controller's model): a robot file, a URDF (with --base-link / "
+                           "--tip-link) or a built-in name (puma560)")
+    add_link_options(comp)
     comp.add_argument("--identified", required=True, metavar="IDENTIFIED.toml",
                       help="the identified robot from invcal identify (OUT/identified.toml)")
     comp.add_argument("--method", required=True, choices=METHOD_CHOICES, metavar="METHOD",
@@ -187,9 +204,10 @@ def register(sub) -> None:
     comp.add_argument("--targets", required=True, metavar="TARGETS.csv",
                       help="desired poses: x_mm, y_mm, z_mm, qw, qx, qy, qz [, point_id] [, q1_rad ...]")
     comp.add_argument("--out", required=True, metavar="CORRECTED.csv", help="the CSV to write (must not exist)")
-    comp.add_argument("--config", default="RIGHT-ABOVE-UP", metavar="BRANCH",
+    comp.add_argument("--config", default=None, metavar="BRANCH",
                       help="Puma 560 only, when the targets have no joint columns: the branch of its nominal "
-                           "inverse kinematics (default RIGHT-ABOVE-UP; LEFT/RIGHT, ABOVE/BELOW, UP/DOWN)")
+                           "inverse kinematics (default RIGHT-ABOVE-UP; LEFT/RIGHT, ABOVE/BELOW, UP/DOWN); refused "
+                           "for a serial chain")
     comp.add_argument("--frame", choices=("base", "instrument"), default=None, help=FRAME_HELP)
     comp.add_argument("--balance", type=real_number(minimum=0.0), default=500.0, metavar="L",
                       help="pose weight Q = diag(1,1,1,L^2,L^2,L^2), L in mm/rad (default 500: 1 mrad weighs as "

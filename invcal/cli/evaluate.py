@@ -11,9 +11,11 @@ import numpy as np
 from .common import (
     FRAME_HELP,
     UsageError,
+    add_link_options,
     check_output_dir,
     load_identified,
     require_frame,
+    robot_from_args,
 )
 
 #: A median error this many times the other frame's makes evaluate warn that the frame looks wrong.
@@ -25,12 +27,11 @@ def _cmd_evaluate(args) -> int:
     from ..evaluate.iso9283 import evaluate_measurements, matched_targets
     from ..fileio import atomic_write_text, rows_to_csv
     from ..measure.measurements import read_measurements, read_pose_table
-    from ..model.builtin import resolve_robot
     from ..model.pose import position_error_mm
 
     if args.out is not None:
         check_output_dir(args.out)
-    robot = resolve_robot(args.robot)
+    robot = robot_from_args(args.robot, args)
     if args.frame == "base" and args.identified is None:
         raise UsageError("--frame base needs --identified IDENTIFIED.toml: its [base] maps the targets into the "
                          "instrument frame the measurements are in; or give --frame instrument")
@@ -38,6 +39,10 @@ def _cmd_evaluate(args) -> int:
     frame = require_frame(args.frame, identified, args.identified)
     targets = read_pose_table(args.targets, robot, joints="optional", kind="targets")
     meas = read_measurements(args.measurements, robot)
+    if getattr(meas, "marker", ()):
+        raise UsageError(f"{args.measurements}, column marker: the rows measure markers, but evaluate compares the "
+                         "measured end frame (the identified [tool]: its point or frame) with the targets; measure "
+                         "the end point, or compare the markers with the identified model's predictions yourself")
     rows, poses = evaluate_measurements(targets, meas, to_instrument(targets.T, frame, identified))
     warning = None
     if identified is not None and identified.has_frames:
@@ -102,8 +107,10 @@ def register(sub) -> None:
         "  invcal evaluate --robot puma560 --frame instrument --targets targets.csv --measurements after.csv",
     )
     ev.add_argument("--robot", required=True, metavar="ROBOT",
-                    help="the nominal robot: a robot file or a built-in name (puma560); gives the joint count and "
-                         "limits the files are checked against")
+                    help="the nominal robot: a robot file, a URDF (with --base-link / --tip-link) or a built-in name "
+                         "(puma560); gives the joint count, units (qK_mm for a prismatic joint) and limits the files "
+                         "are checked against")
+    add_link_options(ev)
     ev.add_argument("--targets", required=True, metavar="TARGETS.csv",
                     help="desired poses with point_id (e.g. invcal compensate's input or output)")
     ev.add_argument("--measurements", required=True, metavar="VALIDATION.csv",

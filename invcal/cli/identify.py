@@ -3,12 +3,29 @@
 from __future__ import annotations
 
 import argparse
+import difflib
+import fnmatch
+import re
 import sys
 
-from .common import UsageError, check_output_dir, real_number
+import numpy as np
 
-#: The files a successful identification writes, in this order.
-FILES = ("identified.toml", "parameters.csv", "residuals.csv", "report.md")
+from .common import (
+    UsageError,
+    add_link_options,
+    check_output_dir,
+    real_number,
+    robot_from_args,
+)
+
+#: The default prior (SD of every kinematic length and angle error): chosen on validation seeds of the
+#: generalisation study (``invcal/study/generalisation.py``, ``results/generalisation.md``), a 7-joint arm on a
+#: prismatic torso with 37 poses, 4 markers, 0.3 mm noise and backlash, where it was never worse than no prior
+#: and best out of the training range; at a tracker's micrometres it only steadies near-redundant directions.
+DEFAULT_PRIOR_MM = 1.0
+DEFAULT_PRIOR_DEG = 0.2
+#: The files a successful identification writes, in this order (a failed one writes report.md and summary.json).
+FILES = ("identified.toml", "parameters.csv", "residuals.csv", "summary.json", "report.md")
 
 
 def _cmd_identify(args) -> int:
@@ -18,18 +35,28 @@ def _cmd_identify(args) -> int:
         parameter_rows,
         report_markdown,
         residual_rows,
+        summary_json,
         summary_numbers,
     )
     from ..measure.measurements import read_measurements
-    from ..model.builtin import resolve_robot
     from ..model.robotfile import robot_to_toml
+    from ..provenance import write_json
 
     out = check_output_dir(args.out)  # before any work: a file, or a folder that cannot be written
-    robot = resolve_robot(args.robot)
+    robot = robot_from_args(args.robot, args)
     meas = read_measurements(args.measurements, robot)
-    model = robot if args.no_hayati else robot.with_hayati()
+    model = robot if args.no_hayati or not hasattr(robot, "with_hayati") else robot.with_hayati()
     weights = PoseWeights(args.balance)
     frames = not args.no_frames
+    if args.marker_frame and len(dict.fromkeys(getattr(meas, "marker", ()) or ())) < 3:
+        raise UsageError(f"--marker-frame: {args.measurements} needs three or more markers (a marker column), "
+                         "which define the hand's frame")
+    if getattr(meas, "marker", ()) and not hasattr(robot, "with_markers"):
+        raise UsageError(f"{args.measurements}: the rows measure several markers (a marker column); {args.robot} is a "
+                         "D-H robot with one measured point: give a placement-form robot file or a URDF")
+    names = _error_names(model, meas, frames)
+    choose = free_choice(args.free, names)
+    prior_sd = prior_choice(args, names)
     if args.tool == "frame" and not meas.orientation:
         raise UsageError(f"{args.measurements}: position-only (no qw, qx, qy, qz columns): a tool frame's rotation "
                          "cannot be identified from positions; use --tool point")
@@ -43,25 +70,37 @@ def _cmd_identify(args) -> int:
     # InputError before the progress line: one line, exit 2, nothing written; Ctrl-C raises KeyboardInterrupt
     # (exit 130, nothing written)
     result = identify(model, meas, weights, method=args.method, frames=frames, tool=args.tool,
-                      progress=lambda line: print(line, file=sys.stderr, flush=True))
+                      progress=lambda line: print(line, file=sys.stderr, flush=True), choose=choose,
+                      prior_sd=prior_sd, noise_mm=args.noise_mm, loss=args.loss, loss_scale_mm=args.loss_scale,
+                      hessian=args.hessian)
     report = report_markdown(result, result.identifiability, args.robot, args.measurements, weights)
+    summary = summary_json(result, meas, {
+        "free": args.free or ["all"], "prior": None if prior_sd is None else (args.prior or {
+            "mm": DEFAULT_PRIOR_MM if args.prior_mm is None else args.prior_mm,
+            "deg": DEFAULT_PRIOR_DEG if args.prior_deg is None else args.prior_deg}),
+        "loss": args.loss, "hessian": args.hessian})
     if not result.success:
+        write_json(out / "summary.json", summary)
         atomic_write_text(out / "report.md", report)
-        stale = [name for name in FILES[:-1] if (out / name).exists()]
+        stale = [name for name in FILES[:-2] if (out / name).exists()]
         print(f"invcal: identification failed: {result.status} after {result.iterations} iterations"
               + (f" ({result.message})" if result.message else "")
-              + f"; only {out / 'report.md'} was written (it says why)"
+              + f"; only {out / 'report.md'} and {out / 'summary.json'} were written (they say why)"
               + (f"; the {', '.join(stale)} already in {out} are from an earlier run" if stale else ""),
               file=sys.stderr)
         return 1
+    identified = result.robot.renamed(f"{robot.name or 'robot'}_identified")
+    if args.marker_frame:
+        identified = identified.with_marker_frame()
     texts = {
-        "identified.toml": robot_to_toml(result.robot.renamed(f"{robot.name or 'robot'}_identified")),
+        "identified.toml": robot_to_toml(identified),
         "parameters.csv": rows_to_csv(parameter_rows(result, result.free)),
         "residuals.csv": rows_to_csv(residual_rows(result, meas.point_id)),
-        "report.md": report,
     }
     for name, text in texts.items():
         atomic_write_text(out / name, text)
+    write_json(out / "summary.json", summary)
+    atomic_write_text(out / "report.md", report)
     stats = result.statistics()
     extra = result.extra
     if extra.get("unexcited"):
@@ -77,8 +116,104 @@ def _cmd_identify(args) -> int:
     held = extra.get("dropped", [])
     print(f"{result.status}: {int(result.free.sum())} parameters, {len(held)} held at nominal"
           + (" (report.md says what absorbs them)" if held else "")
-          + f"; {summary_numbers(result)}; wrote {', '.join(texts)} in {out}")
+          + f"; {summary_numbers(result)}; wrote {', '.join(FILES)} in {out}")
     return 0
+
+
+def _error_names(model, meas, frames):
+    """The error names identify will use (a chain gets the measurements' markers)."""
+    markers = tuple(dict.fromkeys(getattr(meas, "marker", ()) or ()))
+    if markers and hasattr(model, "with_markers"):
+        model = model.with_markers({m: model.markers.get(m, [0.0, 0.0, 0.0]) for m in markers})
+    return model.error_names(frames)
+
+
+def _is_offset(name: str) -> bool:
+    return name.endswith((".dtheta_rad", ".doffset_mm")) or bool(re.fullmatch(r"dtheta\d+_rad", name))
+
+
+def _is_frame(name: str) -> bool:
+    return name.startswith(("dbase_", "dtool_", "dmarker_"))
+
+
+def free_choice(words, names):
+    """``--free`` as a bool mask over ``names`` (None: all), or a one-line UsageError.
+
+    ``all``: every error (the convention then holds the redundant ones);
+    ``offsets``: the joint offsets, with the base and tool (or markers);
+    otherwise names and glob patterns (``fnmatch``) of kinematic errors, the
+    base and tool (or markers) always with them.
+    """
+    if words is None or list(words) == ["all"]:
+        return None
+    words = list(words)
+    if "all" in words and len(words) > 1:
+        raise UsageError("--free all cannot be combined with names")
+    mask = np.array([_is_frame(n) for n in names])
+    for word in words:
+        if word == "offsets":
+            mask |= np.array([_is_offset(n) for n in names])
+            continue
+        hit = np.array([fnmatch.fnmatchcase(n, word) for n in names])
+        if not hit.any():
+            close = difflib.get_close_matches(word, names, n=3, cutoff=0.5)
+            raise UsageError(f"--free {word}: no such parameter" + (f" (did you mean {', '.join(close)}?)" if close
+                             else f"; the names are like {names[0]}, {names[-1]}; `invcal identify ... --free all` "
+                             "lists them in parameters.csv"))
+        mask |= hit
+    return mask
+
+
+def prior_choice(args, names):
+    """Prior standard deviations over ``names`` (inf: none) from --prior-mm/--prior-deg or --prior FILE; or None."""
+    if args.prior is not None and (args.prior_mm is not None or args.prior_deg is not None):
+        raise UsageError("give --prior FILE or --prior-mm/--prior-deg, not both")
+    kinematic = np.array([not _is_frame(n) for n in names])
+    if args.prior is not None:
+        return _read_prior(args.prior, names)
+    if args.no_prior:
+        if args.prior_mm is not None or args.prior_deg is not None:
+            raise UsageError("--no-prior cannot be combined with --prior-mm/--prior-deg")
+        return None
+    sd = np.full(len(names), np.inf)
+    length = np.array([n.endswith("_mm") for n in names])
+    sd[kinematic & length] = DEFAULT_PRIOR_MM if args.prior_mm is None else args.prior_mm
+    sd[kinematic & ~length] = np.radians(DEFAULT_PRIOR_DEG if args.prior_deg is None else args.prior_deg)
+    return sd
+
+
+def _read_prior(path, names):
+    """``--prior FILE``: CSV ``parameter, sd`` (sd in the parameter's own unit, the suffix of its name)."""
+    import csv
+    import io
+
+    from ..fileio import read_user_text
+
+    text = read_user_text(path, "prior file", UsageError, encoding="utf-8-sig")
+    reader = csv.reader(io.StringIO(text))
+    header = [h.strip() for h in next(reader, [])]
+    for col in ("parameter", "sd"):
+        if col not in header:
+            raise UsageError(f"{path}: missing column {col!r} (columns: parameter, sd; sd in the parameter's unit)")
+    ip, isd = header.index("parameter"), header.index("sd")
+    sd = np.full(len(names), np.inf)
+    index = {n: k for k, n in enumerate(names)}
+    for row, fields in enumerate(reader, start=1):
+        if not fields or all(not f.strip() for f in fields):
+            continue
+        name = fields[ip].strip()
+        if name not in index:
+            close = difflib.get_close_matches(name, names, n=2, cutoff=0.5)
+            raise UsageError(f"{path}: row {row}, column parameter: no parameter {name!r}"
+                             + (f" (did you mean {', '.join(close)}?)" if close else ""))
+        try:
+            value = float(fields[isd])
+        except ValueError:
+            raise UsageError(f"{path}: row {row}, column sd: not a number: {fields[isd]!r}") from None
+        if not value > 0:
+            raise UsageError(f"{path}: row {row}, column sd: must be positive (inf: no prior), got {fields[isd]!r}")
+        sd[index[name]] = value
+    return sd
 
 
 def register(sub) -> None:
@@ -108,7 +243,7 @@ def register(sub) -> None:
         "examples:\n  invcal identify puma560 measurements.csv --out identified/\n"
         "  invcal identify puma560 tracker.csv --out identified/    # position-only: base + reflector point",
     )
-    ident.add_argument("robot", metavar="ROBOT", help="robot file (TOML) or built-in name")
+    ident.add_argument("robot", metavar="ROBOT", help="robot file (TOML or URDF) or built-in name")
     ident.add_argument("measurements", metavar="MEASUREMENTS.csv", help="measurement file")
     ident.add_argument("--out", required=True, metavar="DIR", help="output directory")
     ident.add_argument("--balance", type=real_number(minimum=0.0, maximum=1e6), default=500.0, metavar="L",
@@ -122,4 +257,36 @@ def register(sub) -> None:
     ident.add_argument("--tool", choices=("point", "frame"), default=None,
                        help="what is measured on the tool: a point (3 parameters) or a frame (6); default point for "
                             "position-only files, frame otherwise")
+    ident.add_argument("--free", nargs="+", metavar="WHAT", default=None,
+                       help="which errors to identify: 'all' (default), 'offsets' (joint offsets, with the base and "
+                       "tool or markers), or parameter names and glob patterns (e.g. 'arm_3_joint.*' "
+                       "'*.dtheta_rad'); the base and tool (markers) always come with them, and the convention "
+                       "holds the redundant ones at nominal")
+    ident.add_argument("--prior-mm", type=real_number(positive=True), default=None, metavar="S",
+                       help=f"Gaussian prior SD (mm) on every kinematic length error: the maximum a posteriori "
+                       f"estimate, the base, tool and markers without (default {DEFAULT_PRIOR_MM:g})")
+    ident.add_argument("--prior-deg", type=real_number(positive=True), default=None, metavar="S",
+                       help=f"Gaussian prior SD (deg) on every kinematic angle error (default {DEFAULT_PRIOR_DEG:g})")
+    ident.add_argument("--no-prior", action="store_true",
+                       help="least squares without a prior (the maximum likelihood estimate)")
+    ident.add_argument("--prior", default=None, metavar="FILE",
+                       help="prior SDs per parameter: CSV with columns parameter, sd (in the parameter's own unit, "
+                       "the suffix of its name: mm or rad)")
+    ident.add_argument("--noise-mm", type=real_number(positive=True), default=None, metavar="S",
+                       help="measurement noise per coordinate that weighs the data against the prior (default: "
+                       "estimated from the fit)")
+    ident.add_argument("--loss", choices=("l2", "huber", "cauchy"), default="l2",
+                       help="loss on each measured point's residual: l2 (least squares, default), or robust huber "
+                       "or cauchy, which let gross outliers (listed in report.md) weigh less")
+    ident.add_argument("--loss-scale", type=real_number(positive=True), default=None, metavar="MM",
+                       help="the robust loss's scale (mm; default twice the median residual of a least-squares "
+                       "fit)")
+    ident.add_argument("--hessian", choices=("gauss-newton", "exact"), default="gauss-newton",
+                       help="second derivatives for IPOPT: gauss-newton (default: J^T J, positive semidefinite) "
+                       "or exact")
+    ident.add_argument("--marker-frame", action="store_true",
+                       help="with three or more markers: also write the tool frame they define (origin their "
+                       "centroid, z the normal of their plane, x towards the first) as identified.toml's [tool], "
+                       "the markers re-expressed in it, so compensate can aim that frame")
+    add_link_options(ident)
     ident.set_defaults(func=_cmd_identify)

@@ -1,4 +1,12 @@
-"""``invcal simulate``: measurements of the simulated Puma 560 (CMM or laser tracker)."""
+"""``invcal simulate``: measurements of the simulated Puma 560 (CMM or laser tracker).
+
+The simulator (:mod:`invcal.measure.simulation`) is the Puma 560 study's:
+D-H geometric errors (Table 2), gravity compliance of joints 2 and 3, the
+calibration area reached by the Puma's closed-form inverse kinematics. It
+simulates that robot only: ``--robot`` names it (the default, ``puma560``, or
+a robot file of the same model) and any other robot — another D-H robot, a
+serial chain from a URDF or a placement-form file — is refused in one line.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +14,15 @@ import argparse
 
 import numpy as np
 
-from .common import UsageError, check_output_file, real_number, whole_number
+from .common import (
+    UsageError,
+    add_link_options,
+    check_output_file,
+    is_builtin_puma,
+    real_number,
+    robot_from_args,
+    whole_number,
+)
 
 
 def _cmd_simulate(args) -> int:
@@ -17,6 +33,7 @@ def _cmd_simulate(args) -> int:
     from ..provenance import run_record, write_json
 
     out = check_output_file(args.out)
+    _check_robot(args)
     sidecar = out.with_suffix(".json")
     if sidecar.exists():
         raise UsageError(f"--out {out}: its record {sidecar} exists; give a new name or remove it")
@@ -61,6 +78,21 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _check_robot(args) -> None:
+    """Refuse, in one line, a robot the Puma 560 study simulator cannot simulate."""
+    if args.robot == "puma560" and args.base_link is None and args.tip_link is None:
+        return
+    robot = robot_from_args(args.robot, args)
+    if is_builtin_puma(robot):
+        return
+    from ..model.chain import SerialChain
+
+    kind = (f"a serial chain of {robot.n} joints ({', '.join(sorted(set(robot.joint_types)))})"
+            if isinstance(robot, SerialChain) else f"a {robot.n}-joint D-H robot other than the Puma 560")
+    raise UsageError(f"--robot {args.robot}: {kind}; invcal simulate simulates the Puma 560 study robot only (its "
+                     "D-H errors, gravity compliance and calibration area), so give --robot puma560")
+
+
 def _repeat(robot, q, point_id, repeat, seed):
     """Each commanded pose moved to and measured ``repeat`` times (ISO 9283 style)."""
     from ..measure.measurements import Measurements
@@ -73,7 +105,11 @@ def _repeat(robot, q, point_id, repeat, seed):
 
 def _simulate_joints(args, config):
     """Measurements of the simulated Puma 560 at the joint values of a CSV (e.g. invcal compensate's output)."""
-    from ..measure.measurements import MeasurementFileError, Measurements, read_joint_table
+    from ..measure.measurements import (
+        MeasurementFileError,
+        Measurements,
+        read_joint_table,
+    )
     from ..measure.simulation import SimulatedRobot
     from ..model.puma560 import puma560
 
@@ -105,6 +141,10 @@ def register(sub) -> None:
         "  invcal simulate --out after.csv --joints corrected.csv --repeat 5 --seed 2",
     )
     simulate.add_argument("--out", required=True, metavar="FILE.csv", help="measurement file to write")
+    simulate.add_argument("--robot", default="puma560", metavar="ROBOT",
+                          help="the simulated robot: puma560 (the default, and the only one the study simulator "
+                               "models; a robot file of the same model is accepted, any other robot refused)")
+    add_link_options(simulate)
     simulate.add_argument("--seed", type=whole_number(0), default=0, help="random seed (default 0)")
     simulate.add_argument("--points", default="grid", metavar="grid|random:N",
                           help="the 3x4x3x2x2x2 grid (default) or N random poses in the area")

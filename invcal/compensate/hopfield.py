@@ -29,6 +29,21 @@ At a finite time the weak modes (small ``s``) have only reached
 ``φ(s, t) <= t``: the circuit damps them by itself.
 
 **Energy.** ``dE/dt = -(∂E/∂dq)^T M (∂E/∂dq) <= 0``: the energy never increases.
+
+**Any serial chain.** With more joints than the six pose coordinates (a
+redundant chain) and ``Λ = 0``, ``H`` is singular (rank 6): the stable state
+is the modal solution above, ``M^1/2 S^+ M^1/2 I``, the correction that
+removes ``dx`` with the smallest ``dq^T M^-1 dq`` — no change to the circuit
+is needed, only to the rates. On a prismatic joint the correction is in mm
+and the energy's gradient in 1/mm, so a scalar ``μ`` or ``Λ`` given to
+:class:`Hopfield` is made unit-consistent per joint with the joint metric
+``w`` (:func:`~invcal.compensate.base.joint_metric`: 1 per rad,
+``1 / joint_mm_per_rad`` per mm): ``μ_i = μ / w_i²``, ``Λ_i = Λ w_i²``.
+Then the stable state's ``dq^T M^-1 dq`` and the regularisation
+``dq^T Λ dq`` count a prismatic joint's mm as 1/500 rad, as every
+comparison of joints in :mod:`invcal.compensate` does (on the Puma 560,
+``w = 1``: the paper's circuit, unchanged). Diagonals given per joint are
+used as given.
 """
 
 from __future__ import annotations
@@ -36,7 +51,17 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.pose import pose_error
-from .base import CompensationResult, Compensator, check_inputs
+from .base import (
+    JOINT_MM_PER_RAD,
+    MAX_CORRECTION_MM,
+    MAX_CORRECTION_RAD,
+    CompensationResult,
+    Compensator,
+    check_inputs,
+    correction_limits,
+    joint_metric,
+    too_large,
+)
 from .linalg import normal_matrix, spd_solve
 
 #: Eigenvalues of ``S`` below this fraction of the largest count as zero.
@@ -124,6 +149,11 @@ def hopfield_settle(J, dx, Q, Lam, mu, t):
     return r * y
 
 
+def structurally_singular(Q, Lam, m, n) -> bool:
+    """Whether ``H = J^T Q J + Λ`` (``J`` ``(m, n)``) is singular whatever ``J``: ``#(Q > 0) + #(Λ > 0) < n``."""
+    return int(np.count_nonzero(_diag(Q, m, "Q"))) + int(np.count_nonzero(_diag(Lam, n, "Lam"))) < n
+
+
 def hopfield_stable_state(J, dx, Q, Lam, mu=1.0):
     """The circuit's stable state ``dq(∞)``, fast: ``hopfield_settle(..., t=inf)``.
 
@@ -135,10 +165,20 @@ def hopfield_stable_state(J, dx, Q, Lam, mu=1.0):
     take the modal solution of :func:`hopfield_settle`, whose limit there is
     ``M^1/2 S^+ M^1/2 I`` (the minimum-norm state for equal rates).
 
+    When ``H`` is singular by its structure — fewer weighted pose components
+    (``Q_i > 0``) plus regularised joints (``Λ_i > 0``) than joints, as for a
+    redundant chain (seven or more joints) with ``Λ = 0`` — every point takes
+    the modal solution: a rank-deficient ``H`` can pass the pivot test by
+    rounding (about 1 % of the points of a 7-joint arm do), and its Cholesky
+    solution is then garbage.
+
     Parameters and result as :func:`hopfield_settle` without ``t``.
     """
     H, I, mu = _inputs(J, dx, Q, Lam, mu)
-    dq, ok = spd_solve(H, I, RELATIVE_PIVOT)
+    if structurally_singular(Q, Lam, *np.shape(J)[-2:]):
+        dq, ok = np.full(I.shape, np.nan), np.zeros(I.shape[:-1], dtype=bool)
+    else:
+        dq, ok = spd_solve(H, I, RELATIVE_PIVOT)
     if not ok.all():
         bad = ~ok
         s, V, c, r, null = _modes_of(H[bad], I[bad], mu)
@@ -226,9 +266,10 @@ class Hopfield(Compensator):
 
     Parameters
     ----------
-    nominal, identified : DHRobot
+    nominal, identified : DHRobot or SerialChain
     Q : (6,), Lam : (n,), mu : (n,) diagonals
-        The paper: ``Q = I`` (mm and rad), ``Λ = 0``, ``μ_i = 1e6``.
+        The paper: ``Q = I`` (mm and rad), ``Λ = 0``, ``μ_i = 1e6``. A
+        scalar ``Λ`` or ``μ`` is scaled per joint unit (module docstring).
     settle_s : float
         How long the circuit runs per iteration (s).
     iterations : int
@@ -237,12 +278,17 @@ class Hopfield(Compensator):
         is refused: status ``correction_too_large``, the joints stay nominal.
         With ``Λ = 0`` near a singularity the stable state is the Newton step
         and can be arbitrarily large.
+    max_correction_mm : float
+        The same bound for a prismatic joint (mm).
+    joint_mm_per_rad : float
+        The joint metric of the scalar ``Λ`` and ``μ`` (module docstring).
     """
 
     name = "hopfield"
 
     def __init__(self, nominal, identified, Q=(1.0,) * 6, Lam=0.0, mu=1e6, settle_s=np.inf, iterations=1,
-                 max_correction_rad=0.25):
+                 max_correction_rad=MAX_CORRECTION_RAD, max_correction_mm=MAX_CORRECTION_MM,
+                 joint_mm_per_rad=JOINT_MM_PER_RAD):
         self.nominal = nominal
         self.identified = identified
         self.Q = Q
@@ -251,18 +297,30 @@ class Hopfield(Compensator):
         self.settle_s = settle_s
         self.iterations = iterations
         self.max_correction_rad = max_correction_rad
+        self.max_correction_mm = max_correction_mm
+        self.joint_mm_per_rad = joint_mm_per_rad
+
+    def circuit(self):
+        """``(Lam, mu)`` the circuit runs with: a scalar scaled per joint unit (module docstring), else as given."""
+        w = joint_metric(self.nominal, self.joint_mm_per_rad)
+        Lam, mu = np.asarray(self.Lam, dtype=float), np.asarray(self.mu, dtype=float)
+        if np.all(w == 1.0):  # no prismatic joint: as given
+            return self.Lam, self.mu
+        return (Lam * w**2 if Lam.ndim == 0 else Lam), (mu / w**2 if mu.ndim == 0 else mu)
 
     def compensate(self, T_desired, q0) -> CompensationResult:
         T_desired, q0 = check_inputs(T_desired, q0, self.nominal.n)
         batch, n = q0.shape[:-1], self.nominal.n
         Td = T_desired.reshape(-1, 4, 4)
         q = q0.reshape(-1, n).copy()
+        Lam, mu = self.circuit()
         for _ in range(self.iterations):
             J = self.nominal.jacobian(q)
             dx = pose_error(Td, self.identified.fk(q))
-            q = q + hopfield_settle(J, dx, self.Q, self.Lam, self.mu, self.settle_s)
+            q = q + hopfield_settle(J, dx, self.Q, Lam, mu, self.settle_s)
         residual = pose_error(Td, self.identified.fk(q))
         dq = q - q0.reshape(-1, n)
-        status = np.where(np.abs(dq).max(axis=1) > self.max_correction_rad, "correction_too_large", "ok")
+        limits = correction_limits(self.nominal, self.max_correction_rad, self.max_correction_mm)
+        status = np.where(too_large(dq, limits), "correction_too_large", "ok")
         return CompensationResult.build(self.name, q0, dq.reshape(batch + (n,)), status.reshape(batch),
                                         np.full(batch, self.iterations), residual.reshape(batch + (6,)))

@@ -18,6 +18,15 @@ from .base import CompensationResult, Compensator, check_inputs
 from .pisigma import PiSigma
 
 
+def model_joint_units(comp):
+    """The ``joint_units`` of a model-based compensator's robot (``None`` when it has none)."""
+    for attribute in ("model", "nominal", "identified"):
+        robot = getattr(comp, attribute, None)
+        if robot is not None:
+            return tuple(robot.joint_units)
+    return None
+
+
 class Hybrid(Compensator):
     """Model-based correction + pi-sigma network on the residual.
 
@@ -44,12 +53,16 @@ class Hybrid(Compensator):
         self.network = network
 
     def fit(self, T_desired, q0, dq_targets) -> "Hybrid":
-        """Train the network on ``dq_targets - model correction`` at the training poses."""
+        """Train the network on ``dq_targets - model correction`` at the training poses.
+
+        The joint units (prismatic joints in mm) are those of the model compensator's robot.
+        """
         base = self.model_compensator.compensate(T_desired, q0)
         if not base.success.all():
             raise ValueError(f"the model-based correction failed at training poses: {base.counts()}")
         net = self.network if self.network is not None else PiSigma(hidden=2, training="lm", epochs=200, ridge=0.3)
-        self.network_ = net.fit(q0, np.asarray(dq_targets) - base.dq)
+        self.network_ = net.fit(q0, np.asarray(dq_targets) - base.dq, joint_units=model_joint_units(
+            self.model_compensator))
         return self
 
     def compensate(self, T_desired, q0) -> CompensationResult:

@@ -36,8 +36,24 @@ from ..identify.identification import PoseWeights
 from ..model import symbolic
 from ..model.pose import pose_error
 from ..model.rotations import matrix_from_rotvec
-from .base import CompensationResult, Compensator, check_inputs
+from .base import (
+    JOINT_MM_PER_RAD,
+    CompensationResult,
+    Compensator,
+    check_inputs,
+    joint_metric,
+)
 from .solvers import solve_pose, tolerances_met
+
+
+def symbolic_end_frame(model, q):
+    """The end frame (4 x 4 SX, mm) of ``model`` at symbolic joints ``q``, without errors.
+
+    A :class:`~invcal.DHRobot`'s ``casadi_fk`` returns the frame alone, a
+    :class:`~invcal.model.chain.SerialChain`'s the frame and its marker points.
+    """
+    out = model.casadi_fk()(q, ca.DM.zeros(model.n_kinematic))
+    return out[0] if isinstance(out, (tuple, list)) else out
 
 
 def measurement_targets(model, T_desired, q0, T_measured):
@@ -45,7 +61,7 @@ def measurement_targets(model, T_desired, q0, T_measured):
 
     Parameters
     ----------
-    model : DHRobot
+    model : DHRobot or SerialChain
     T_desired, T_measured : (N, 4, 4)
         Desired poses and the poses measured at ``q0`` (mm).
     q0 : (N, n)
@@ -81,11 +97,15 @@ class BatchedOptimisation(Compensator, _Targets):
 
     Parameters
     ----------
-    model : DHRobot
+    model : DHRobot or SerialChain
         ``f`` of eq. 5 (the identified model).
     weights : PoseWeights
         ``Q``.
     tol_mm, tol_rad, max_iter : see :func:`invcal.compensate.solvers.solve_pose`.
+
+    With more than six joints the minimiser is not unique: the damped steps
+    of :func:`~invcal.compensate.solvers.solve_pose` reach (nearly) the
+    least-norm correction from ``q0`` (a prismatic mm counting as 1/500 rad).
     """
 
     name = "optimisation"
@@ -115,24 +135,46 @@ class IpoptOptimisation(Compensator, _Targets):
     ``"converged"`` only when IPOPT returns ``Solve_Succeeded`` *and* its
     pose error is within ``tol_mm`` / ``tol_rad`` (weighted components);
     a stationary point short of the target is ``"not_reached"``.
+
+    With more than six joints the minimisers form a manifold, and IPOPT would
+    stop at whichever it meets. There the NLP is the least-norm correction
+    instead: ``min_q 1/2 |N (q - q0)|²`` subject to the weighted components of
+    ``e`` being zero (``N`` the joint metric of
+    :func:`~invcal.compensate.base.joint_metric`, ``q0`` a parameter); an
+    unreachable target is then an infeasible problem, reported as IPOPT's
+    status. (A small ``|N (q - q0)|²`` term added to the cost instead leaves a
+    Hessian of condition ~1e11 on which IPOPT stalls.) Six joints or fewer:
+    the NLP above, unchanged.
     """
 
     name = "optimisation_ipopt"
 
-    def __init__(self, model, weights=PoseWeights(), tol=1e-10, max_iter=100, tol_mm=1e-6, tol_rad=1e-9):
+    def __init__(self, model, weights=PoseWeights(), tol=1e-10, max_iter=100, tol_mm=1e-6, tol_rad=1e-9,
+                 joint_mm_per_rad=JOINT_MM_PER_RAD):
         self.model = model
         self.weights = weights
         self.tol = tol
         self.max_iter = max_iter
         self.tol_mm = tol_mm
         self.tol_rad = tol_rad
+        self.joint_mm_per_rad = joint_mm_per_rad
         q = ca.SX.sym("q", model.n)
         z = ca.SX.sym("z", 4, 4)
-        fk = model.casadi_fk()
-        e = symbolic.pose_error(z, fk(q, ca.DM.zeros(4 * model.n)))
+        e = symbolic.pose_error(z, symbolic_end_frame(model, q))
         f = 0.5 * ca.sum1(ca.DM(weights.diagonal()) * e**2)
+        p = ca.vec(z)
+        nlp = {"x": q, "p": p, "f": f}
+        self._redundant = model.n > 6
+        if self._redundant:
+            # the nearest minimiser: min |N (q - q0)|² on the targets (the weighted pose error components zero)
+            q_start = ca.SX.sym("q0", model.n)
+            d = ca.DM(joint_metric(model, joint_mm_per_rad)) * (q - q_start)
+            w = np.sqrt(weights.diagonal())
+            keep = np.flatnonzero(w > 0)
+            nlp = {"x": q, "p": ca.vertcat(p, q_start), "f": 0.5 * ca.sumsqr(d),
+                   "g": ca.DM(w[keep]) * e[[int(k) for k in keep]]}
         self._solver = ca.nlpsol(
-            "optimisation", "ipopt", {"x": q, "p": ca.vec(z), "f": f},
+            "optimisation", "ipopt", nlp,
             {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
              "ipopt.max_iter": max_iter},
         )
@@ -144,7 +186,10 @@ class IpoptOptimisation(Compensator, _Targets):
         status = np.empty(q0f.shape[0], dtype="<U40")
         iterations = np.zeros(q0f.shape[0], dtype=int)
         for k in range(q0f.shape[0]):
-            sol = self._solver(x0=q0f[k], p=z[k].T.ravel())  # ca.vec is column-major
+            p = z[k].T.ravel()  # ca.vec is column-major
+            if self._redundant:
+                p = np.concatenate([p, q0f[k]])
+            sol = self._solver(x0=q0f[k], p=p, **({"lbg": 0.0, "ubg": 0.0} if self._redundant else {}))
             stats = self._solver.stats()
             q[k] = np.asarray(sol["x"]).ravel()
             status[k] = "converged" if stats["return_status"] == "Solve_Succeeded" else f"ipopt:{stats['return_status']}"

@@ -31,6 +31,15 @@ Training, on the optimisation-compensation targets:
 
 Both are deterministic given ``seed`` (it draws the initial weights).
 Networks save to and load from JSON (no pickle): :meth:`PiSigma.save`.
+
+**Prismatic joints** (a :class:`~invcal.model.chain.SerialChain`'s ``qK_mm``;
+``fit(..., joint_units=...)``). A length has no period, so its sine means
+nothing: a prismatic input is encoded linearly,
+``s(q_j) = (q_j - c_j) / h_j`` with ``c_j`` the midpoint and ``h_j`` the half
+of its training range (in ``[-1, 1]`` over the training set, as a sine is),
+under both trainings (``"lm"`` then standardises it like the others). The
+network's output for a prismatic joint is its correction in mm
+(``output_scale_`` in mm), and its learning curve is in mm.
 """
 
 from __future__ import annotations
@@ -145,9 +154,14 @@ class PiSigma(Compensator):
     ----------
     weights_ : ndarray, shape (n_outputs, hidden, n + 1)
     input_mean_, input_scale_ : ndarray, shape (n,)
+    input_units_ : tuple of str, length n
+        ``"rad"`` or ``"mm"`` (prismatic, encoded linearly) per input.
+    input_range_ : ndarray, shape (n,)
+        Half the training range of a prismatic input (mm); 1 for the others.
     output_scale_ : ndarray, shape (n_outputs,)
     learning_curve_ : ndarray, shape (epochs + 1, n_outputs)
-        RMS training error (deg) of each network, before training and after each epoch.
+        RMS training error (deg; mm for a prismatic joint's correction) of each network, before training and
+        after each epoch.
     """
 
     name = "pisigma"
@@ -161,29 +175,54 @@ class PiSigma(Compensator):
         self.ridge = ridge
 
     # ------------------------------------------------------------------ fit
+    def _linear(self) -> np.ndarray:
+        """Indices of the prismatic (linearly encoded) inputs."""
+        units = getattr(self, "input_units_", None)
+        return np.flatnonzero([u == "mm" for u in units]) if units else np.zeros(0, dtype=int)
+
     def _encode(self, q):
         if self.training == "lm":
             # wrap q - c into (-π, π] first, so that q and q ± 2π (the same joint position) encode alike
-            return np.sin(0.5 * wrap_angle(np.asarray(q, dtype=float) - self.input_centre_))
-        return encode(q)
+            X = np.sin(0.5 * wrap_angle(np.asarray(q, dtype=float) - self.input_centre_))
+        else:
+            X = encode(q)
+        lin = self._linear()
+        if lin.size:
+            X[..., lin] = (np.asarray(q, dtype=float)[..., lin] - self.input_centre_[lin]) / self.input_range_[lin]
+        return X
 
     def _inputs(self, q):
         return _augment((self._encode(q) - self.input_mean_) / self.input_scale_)
 
-    def fit(self, q0, dq) -> "PiSigma":
-        """Train on nominal joint values ``q0`` ``(P, n)`` and target corrections ``dq`` ``(P, m)`` (rad)."""
+    def fit(self, q0, dq, joint_units=None) -> "PiSigma":
+        """Train on nominal joint values ``q0`` ``(P, n)`` and target corrections ``dq`` ``(P, m)``.
+
+        ``joint_units``: ``"rad"`` or ``"mm"`` per input (a robot's ``joint_units``; default all rad);
+        when ``m == n`` the outputs are the corrections of the same joints, in the same units.
+        """
         q0, dq = np.asarray(q0, dtype=float), np.asarray(dq, dtype=float)
         if q0.ndim != 2 or dq.ndim != 2 or q0.shape[0] != dq.shape[0]:
             raise ValueError(f"need q0 (P, n) and dq (P, m), got {q0.shape} and {dq.shape}")
         if self.training not in ("lms", "lm"):
             raise ValueError(f"training must be 'lms' or 'lm', got {self.training!r}")
         d = q0.shape[1]
+        units = ("rad",) * d if joint_units is None else tuple(joint_units)
+        if len(units) != d or any(u not in ("rad", "mm") for u in units):
+            raise ValueError(f"joint_units must be {d} of 'rad', 'mm', got {units}")
+        self.input_units_ = units
         self.input_centre_ = np.zeros(d)
+        self.input_range_ = np.ones(d)
         self.input_mean_, self.input_scale_ = np.zeros(d), np.ones(d)
+        lin = self._linear()
         if self.training == "lm":
             # centre the angles on their circular mean before the sine, halve them so the encoding is
             # one-to-one over ±180° (sin q is flat and two-to-one where q crosses ±90°)
             self.input_centre_ = np.arctan2(np.sin(q0).mean(axis=0), np.cos(q0).mean(axis=0))  # circular mean
+        if lin.size:  # lengths: linear, the training range onto [-1, 1]
+            lo, hi = q0[:, lin].min(axis=0), q0[:, lin].max(axis=0)
+            self.input_centre_[lin] = 0.5 * (lo + hi)
+            self.input_range_[lin] = np.where(hi > lo, 0.5 * (hi - lo), 1.0)
+        if self.training == "lm":
             X = self._encode(q0)
             self.input_mean_ = X.mean(axis=0)
             self.input_scale_ = np.where(X.std(axis=0) > 0, X.std(axis=0), 1.0)
@@ -206,7 +245,8 @@ class PiSigma(Compensator):
             train = self._lms if self.training == "lms" else self._lm
             W, curve = train(W, Xa, T[:, i])
             self.weights_[i] = W
-            curves[:, i] = np.degrees(curve * self.output_scale_[i])
+            length = m == d and units[i] == "mm"
+            curves[:, i] = curve * self.output_scale_[i] if length else np.degrees(curve * self.output_scale_[i])
         self.learning_curve_ = curves
         return self
 
@@ -323,8 +363,13 @@ class PiSigma(Compensator):
         if self.training == "lm":
             u = wrap_angle(Qt - self.input_centre_[:, None])
             u *= 0.5
-            return np.sin(u, out=u)
-        return np.sin(Qt)
+            S = np.sin(u, out=u)
+        else:
+            S = np.sin(Qt)
+        lin = self._linear()
+        if lin.size:
+            S[lin] = (Qt[lin] - self.input_centre_[lin, None]) / self.input_range_[lin, None]
+        return S
 
     def predict_reference(self, q0) -> np.ndarray:
         """:meth:`predict` evaluated term by term from the definition (slow; for tests)."""
@@ -348,7 +393,12 @@ class PiSigma(Compensator):
                                  "learning_rate": self.learning_rate, "seed": self.seed, "ridge": self.ridge},
             "encoding": "x_j = (s(q_j) - input_mean[j]) / input_scale[j] with s(q) = sin(q) for training 'lms' "
                         "and s(q) = sin(wrap(q - input_centre_rad[j]) / 2) for 'lm', wrap into (-pi, pi]; "
-                        "y_i = output_scale_rad[i] * prod_k (weights[i][k][:n] . x + weights[i][k][n])",
+                        "for an input whose input_units[j] is 'mm' (a prismatic joint) s(q) = (q - "
+                        "input_centre_rad[j]) / input_range_mm[j] under both, its centre in mm; "
+                        "y_i = output_scale_rad[i] * prod_k (weights[i][k][:n] . x + weights[i][k][n]), "
+                        "in mm for the correction of a prismatic joint",
+            "input_units": list(getattr(self, "input_units_", None) or ("rad",) * self.input_mean_.size),
+            "input_range_mm": np.asarray(getattr(self, "input_range_", np.ones(self.input_mean_.size))).tolist(),
             "input_centre_rad": self.input_centre_.tolist(),
             "input_mean": self.input_mean_.tolist(),
             "input_scale": self.input_scale_.tolist(),
@@ -395,6 +445,12 @@ class PiSigma(Compensator):
         if "hidden" in hp and hp["hidden"] != K:
             raise ValueError(f"key 'hyper_parameters.hidden': {hp['hidden']!r}, but 'weights' has {K} units")
         net = cls(**hp)
+        units = data.get("input_units", ["rad"] * (d1 - 1))
+        if not isinstance(units, list) or len(units) != d1 - 1 or any(u not in ("rad", "mm") for u in units):
+            raise ValueError(f"key 'input_units': {d1 - 1} of 'rad', 'mm' expected, got {units!r}")
+        net.input_units_ = tuple(units)
+        net.input_range_ = (_array(data, "input_range_mm", shape=(d1 - 1,), positive=True) if "mm" in units
+                            else np.ones(d1 - 1))
         net.input_centre_ = _array(data, "input_centre_rad", shape=(d1 - 1,))
         net.input_mean_ = _array(data, "input_mean", shape=(d1 - 1,))
         net.input_scale_ = _array(data, "input_scale", shape=(d1 - 1,), positive=True)

@@ -9,6 +9,13 @@ of ``(x_1, x_2, x_3)`` and those of the minor joints 4-6 as polynomials of
 (84 terms). Inputs are standardised on the training set so that the
 monomials are well scaled; the least-squares problem is solved by SVD
 (``numpy.linalg.lstsq``).
+
+Other robots (a :class:`~invcal.model.chain.SerialChain`): the default
+split is the same idea for ``n`` joints, consecutive groups of three
+(``(0, 1, 2), (3, 4, 5), (6, 7)`` for eight joints), so that every joint's
+correction is fitted; a prismatic joint (``joint_units`` ``"mm"``) enters as
+its value in mm rather than its sine (a length has no period), standardised
+like the others, and its correction is in mm.
 """
 
 from __future__ import annotations
@@ -39,41 +46,68 @@ class PolynomialCompensator(Compensator):
     ----------
     order : int
         Total degree (the pi-sigma network's order: 6).
-    groups : sequence of sequences of int
+    groups : sequence of sequences of int, optional
         Each group: the 0-based joints whose corrections are fitted, from the
-        inputs of the same joints. Default: ``((0, 1, 2), (3, 4, 5))``.
+        inputs of the same joints. Default (``None``): ``((0, 1, 2), (3, 4, 5))``
+        for six joints, consecutive groups of three for other counts.
 
     Attributes
     ----------
     coefficients_ : list of ndarray, one ``(terms, len(group))`` per group
+    groups_ : tuple of tuples of int
+        The groups fitted.
     input_mean_, input_scale_ : ndarray, shape (n,)
+    prismatic_ : ndarray of bool, shape (n,)
+        Inputs taken as their values (mm), not their sines.
     """
 
     name = "polynomial"
 
-    def __init__(self, order=6, groups=((0, 1, 2), (3, 4, 5))):
+    def __init__(self, order=6, groups=None):
         self.order = order
         self.groups = groups
 
+    def _encode(self, q):
+        q = np.asarray(q, dtype=float)
+        prismatic = getattr(self, "prismatic_", None)
+        if prismatic is None or not prismatic.any():
+            return np.sin(q)
+        return np.where(prismatic, q, np.sin(q))
+
     def _features(self, q, group):
-        X = (np.sin(q[:, list(group)]) - self.input_mean_[list(group)]) / self.input_scale_[list(group)]
+        X = (self._encode(q)[:, list(group)] - self.input_mean_[list(group)]) / self.input_scale_[list(group)]
         return monomials(X, self.order)
 
-    def fit(self, q0, dq) -> "PolynomialCompensator":
+    def fit(self, q0, dq, joint_units=None) -> "PolynomialCompensator":
+        """Fit on nominal joints ``q0`` ``(P, n)`` and corrections ``dq`` ``(P, n)``; ``joint_units`` as a robot's."""
         q0, dq = np.asarray(q0, dtype=float), np.asarray(dq, dtype=float)
-        X = np.sin(q0)
+        n = q0.shape[1]
+        units = ("rad",) * n if joint_units is None else tuple(joint_units)
+        if len(units) != n or any(u not in ("rad", "mm") for u in units):
+            raise ValueError(f"joint_units must be {n} of 'rad', 'mm', got {units}")
+        groups = self.groups
+        if groups is None:
+            groups = ((0, 1, 2), (3, 4, 5)) if n == 6 else tuple(tuple(range(k, min(k + 3, n)))
+                                                                  for k in range(0, n, 3))
+        groups = tuple(tuple(int(j) for j in g) for g in groups)
+        flat = [j for g in groups for j in g]
+        if any(not 0 <= j < n for j in flat) or len(set(flat)) != len(flat):
+            raise ValueError(f"groups must be disjoint sets of joints 0 ... {n - 1}, got {groups}")
+        self.groups_ = groups
+        self.prismatic_ = np.array([u == "mm" for u in units])
+        X = self._encode(q0)
         self.input_mean_ = X.mean(axis=0)
         self.input_scale_ = np.where(X.std(axis=0) > 0, X.std(axis=0), 1.0)
         self.coefficients_ = [np.linalg.lstsq(self._features(q0, g), dq[:, list(g)], rcond=None)[0]
-                              for g in self.groups]
-        self.n_ = q0.shape[1]
+                              for g in groups]
+        self.n_ = n
         return self
 
     def predict(self, q0) -> np.ndarray:
         q0 = np.asarray(q0, dtype=float)
         flat = q0.reshape(-1, q0.shape[-1])
         out = np.zeros(flat.shape)
-        for g, coef in zip(self.groups, self.coefficients_):
+        for g, coef in zip(self.groups_, self.coefficients_):
             out[:, list(g)] = self._features(flat, g) @ coef
         return out.reshape(q0.shape)
 

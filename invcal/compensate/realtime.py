@@ -22,6 +22,23 @@ What the expression computes, per compensator:
   :func:`~invcal.compensate.hopfield.hopfield_stable_state`;
 * pi-sigma, polynomial and hybrid: the networks' formulas.
 
+Any serial chain (:class:`~invcal.model.chain.SerialChain`, prismatic joints
+in mm): the chain's kinematics are written out here as SX (placements, axis
+motions, the geometric Jacobian's revolute and prismatic columns), and every
+rule is the batched compensator's: the correction bounds per joint unit;
+with more than six joints the least-norm steps in the joint metric ``N``
+(:func:`~invcal.compensate.base.joint_metric`) — Newton-Raphson
+``N^-1 A^T (A A^T)^-1 D dx`` with ``A = D J N^-1`` (its pseudo-inverse, and the
+1-norm condition number ``|A|_1 |A^+|_1``), the optimisation's Newton steps
+``-N^-2 E^T (E N^-2 E^T)^-1 e`` (the limit of the batched engine's damped
+steps, which it follows to about 1e-9 relative), and, where ``J^T Q J + Λ``
+is singular by its structure with ``Λ = 0`` (more joints than weighted pose
+components), the Hopfield circuit's stable state ``M J^T (J M J^T)^-1 dx``
+(its minimum ``dq^T M^-1 dq`` state, as the batched modal solution; rows of
+zero weight left out) by a Cholesky factorisation of the small ``J M J^T``. Fewer than six joints: the
+optimisation goes to the batched engine (its minimiser does not solve
+``e = 0``); Newton-Raphson takes the least-squares step ``(A^T A)^-1 A^T``.
+
 The expression also computes whether its answer is one the batched
 compensator would accept: the same convergence tolerances, condition and
 pivot limits and correction bound, and finite numbers. Where it is not (a
@@ -40,7 +57,8 @@ import casadi as ca
 import numpy as np
 
 from ..model import symbolic
-from .hopfield import RELATIVE_PIVOT, Hopfield
+from .base import correction_limits, joint_metric
+from .hopfield import RELATIVE_PIVOT, Hopfield, structurally_singular
 from .hybrid import Hybrid
 from .newton import NewtonRaphson
 from .optimisation import BatchedOptimisation, KinematicCalibration
@@ -89,14 +107,36 @@ def _below(x, tol):
     return ca.sqrt(ca.sumsqr(x)) < tol
 
 
-def _newton_solve(robot, z, q0, steps, tol_mm, tol_rad):
-    """``steps`` Newton steps on ``pose_error(z, robot.fk(q)) = 0`` from ``q0``; (q, converged)."""
+def _end_frame(q, robot):
+    """Symbolic end frame of ``robot`` at ``q`` (as its ``fk``)."""
+    return symbolic.joint_frames(q, robot)[1]
+
+
+def _geometric_jacobian(q, robot):
+    """Symbolic ``(J (6, n), end frame)``, as the robot's ``fk_jacobian`` (:func:`invcal.model.symbolic.joint_jacobian`)."""
+    return symbolic.joint_jacobian(q, robot)
+
+
+def _least_norm(A, b, metric=None):
+    """``N^-1 A_N^T (A_N A_N^T)^-1 b``, ``A_N = A N^-1``: the solution of ``A x = b`` with the least ``|N x|``
+    (``A`` of full row rank); ``metric`` the diagonal of ``N`` (default the identity)."""
+    inv = ca.DM.ones(A.shape[1], 1) if metric is None else ca.DM(1.0 / np.asarray(metric))
+    AN = A @ ca.diag(inv)
+    return inv * (AN.T @ ca.solve(AN @ AN.T, b))
+
+
+def _newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None):
+    """``steps`` Newton steps on ``pose_error(z, robot.fk(q)) = 0`` from ``q0``; (q, converged).
+
+    More than six joints: the least-norm steps in the joint metric ``metric`` (the diagonal of ``N``).
+    """
     n = robot.n
     qs = ca.SX.sym("q", n)
     zs = ca.SX.sym("z", 4, 4)
-    _, end = symbolic.chain_frames(qs, robot)
-    e = symbolic.pose_error(zs, end)
-    step = ca.Function("newton_step", [qs, zs], [qs - ca.solve(ca.jacobian(e, qs), e)])
+    e = symbolic.pose_error(zs, _end_frame(qs, robot))
+    E = ca.jacobian(e, qs)
+    dq = ca.solve(E, e) if n == 6 else _least_norm(E, e, metric)
+    step = ca.Function("newton_step", [qs, zs], [qs - dq])
     error = ca.Function("pose_error", [qs, zs], [e])
     q = q0
     for _ in range(steps):
@@ -107,20 +147,19 @@ def _newton_solve(robot, z, q0, steps, tol_mm, tol_rad):
 
 def _measurement_target(robot, T_desired, q0, T_measured):
     """Symbolic :func:`invcal.compensate.optimisation.measurement_targets` of one pose."""
-    _, end = symbolic.chain_frames(q0, robot)
-    delta = symbolic.pose_error(T_measured, end)
+    delta = symbolic.pose_error(T_measured, _end_frame(q0, robot))
     R = ca.mtimes(symbolic.rotation_from_rotvec(-delta[3:]), T_desired[:3, :3])
     return ca.vertcat(ca.horzcat(R, T_desired[:3, 3] - delta[:3]), ca.DM([[0, 0, 0, 1]]))
 
 
 def _optimisation(comp, T, q0, M, measured, steps):
-    if comp.model.n != 6 or np.any(comp.weights.diagonal() == 0.0):
-        # Newton's square iteration solves pose_error = 0, which is the weighted minimiser only for six joints
+    if comp.model.n < 6 or np.any(comp.weights.diagonal() == 0.0):
+        # Newton's iteration solves pose_error = 0, which is the weighted minimiser only for six joints or more
         # with every component weighted; otherwise every pose goes to the batched solver (the fast path
         # never accepts)
         return ca.SX.zeros(comp.model.n, 1), ca.SX(0)
     z = _measurement_target(comp.model, T, q0, M) if measured else T
-    q, ok = _newton_solve(comp.model, z, q0, steps, comp.tol_mm, comp.tol_rad)
+    q, ok = _newton_solve(comp.model, z, q0, steps, comp.tol_mm, comp.tol_rad, joint_metric(comp.model))
     return q - q0, ok
 
 
@@ -131,19 +170,35 @@ def _cond1(A, Ainv):
     return norm1(A) * norm1(Ainv)
 
 
+def _within(dq, limits):
+    """1 where every ``|dq_i|`` is within its bound ``limits[i]`` (the batched :func:`~invcal.compensate.base.too_large`)."""
+    limits = np.asarray(limits, dtype=float)
+    if np.all(limits == limits[0]):
+        return ca.mmax(ca.fabs(dq)) <= float(limits[0])
+    return ca.logic_all(ca.fabs(dq) <= ca.DM(limits))
+
+
 def _newton_raphson(comp: NewtonRaphson, T, q0):
     jac_model = comp.nominal if comp.jacobian == "nominal" else comp.identified
     scale = ca.DM([1.0, 1.0, 1.0] + [comp.balance_mm_per_rad] * 3)
+    n = jac_model.n
+    w = joint_metric(jac_model, comp.joint_mm_per_rad)
     q, ok = q0, 1
     for _ in range(comp.iterations):
-        J, _ = symbolic.geometric_jacobian(q, jac_model)
-        _, end = symbolic.chain_frames(q, comp.identified)
-        dx = symbolic.pose_error(T, end)
-        Js = ca.diag(scale) @ J
-        ok = ok * (_cond1(Js, ca.inv(Js)) <= comp.cond_limit)
-        q = q + ca.solve(J, dx)
+        J, _ = _geometric_jacobian(q, jac_model)
+        dx = symbolic.pose_error(T, _end_frame(q, comp.identified))
+        if n == 6:
+            Js = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w)) if np.any(w != 1.0) else ca.diag(scale) @ J
+            ok = ok * (_cond1(Js, ca.inv(Js)) <= comp.cond_limit)
+            q = q + ca.solve(J, dx)
+            continue
+        # the batched step W^-1 A^+ D dx, A = D J W^-1: least-norm (n > 6) or least-squares (n < 6)
+        A = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w))
+        A_plus = A.T @ ca.inv(A @ A.T) if n > 6 else ca.inv(A.T @ A) @ A.T
+        ok = ok * (_cond1(A, A_plus) <= comp.cond_limit)
+        q = q + ca.DM(1.0 / w) * (A_plus @ (scale * dx))
     dq = q - q0
-    return dq, ok * (ca.mmax(ca.fabs(dq)) <= comp.max_correction_rad)
+    return dq, ok * _within(dq, correction_limits(comp.identified, comp.max_correction_rad, comp.max_correction_mm))
 
 
 def _cholesky_solve(H, b, rel_pivot):
@@ -172,19 +227,33 @@ def _hopfield(comp: Hopfield, T, q0):
         raise ValueError("the real-time path computes the Hopfield circuit's stable state only (settle_s=inf); "
                          f"this one settles for {comp.settle_s} s: use its batched compensate()")
     n = comp.nominal.n
+    Lam, mu = comp.circuit()
     Q = np.broadcast_to(np.asarray(comp.Q, dtype=float), (6,))
-    Lam = np.broadcast_to(np.asarray(comp.Lam, dtype=float), (n,))
+    Lam = np.broadcast_to(np.asarray(Lam, dtype=float), (n,))
+    mu = np.broadcast_to(np.asarray(mu, dtype=float), (n,))
+    keep = [int(k) for k in np.flatnonzero(Q > 0)]
+    singular = structurally_singular(Q, Lam, 6, n)
+    if singular and np.any(Lam):  # singular with some regularised joints: the batched modal solution, per pose
+        return ca.SX.zeros(n, 1), ca.SX(0)
+    minimum_norm = singular
     q, ok = q0, 1
     for _ in range(comp.iterations):
-        J, _ = symbolic.geometric_jacobian(q, comp.nominal)
-        _, end = symbolic.chain_frames(q, comp.identified)
-        dx = symbolic.pose_error(T, end)
-        JtQ = J.T @ ca.diag(ca.DM(Q))
-        dq, good = _cholesky_solve(JtQ @ J + ca.diag(ca.DM(Lam)), JtQ @ dx, RELATIVE_PIVOT)
+        J, _ = _geometric_jacobian(q, comp.nominal)
+        dx = symbolic.pose_error(T, _end_frame(q, comp.identified))
+        if minimum_norm:
+            # H = J^T Q J is singular: the stable state is the minimum dq^T M^-1 dq one, M J^T (J M J^T)^-1 dx
+            # over the weighted rows (scaled by Q^1/2, which cancels)
+            A = ca.diag(ca.DM(np.sqrt(Q[keep]))) @ J[keep, :]
+            MAt = ca.diag(ca.DM(mu)) @ A.T
+            y, good = _cholesky_solve(A @ MAt, ca.DM(np.sqrt(Q[keep])) * dx[keep], RELATIVE_PIVOT)
+            dq = MAt @ y
+        else:
+            JtQ = J.T @ ca.diag(ca.DM(Q))
+            dq, good = _cholesky_solve(JtQ @ J + ca.diag(ca.DM(Lam)), JtQ @ dx, RELATIVE_PIVOT)
         ok = ok * good
         q = q + dq
     dq = q - q0
-    return dq, ok * (ca.mmax(ca.fabs(dq)) <= comp.max_correction_rad)
+    return dq, ok * _within(dq, correction_limits(comp.nominal, comp.max_correction_rad, comp.max_correction_mm))
 
 
 def _pisigma(net: PiSigma, q0):
@@ -195,6 +264,10 @@ def _pisigma(net: PiSigma, q0):
         s = ca.sin(0.5 * u)
     else:
         s = ca.sin(q0)
+    lin = net._linear()
+    if lin.size:  # prismatic inputs: linear, (q - c) / h
+        s = ca.vertcat(*[(q0[j] - float(net.input_centre_[j])) / float(net.input_range_[j]) if j in lin else s[j]
+                         for j in range(q0.shape[0])])
     H = ca.DM(A) @ s + ca.DM(c)
     m, K = net.weights_.shape[:2]
     y = H[:m]
@@ -205,9 +278,12 @@ def _pisigma(net: PiSigma, q0):
 
 def _polynomial(comp: PolynomialCompensator, q0):
     dq = [ca.SX(0)] * comp.n_
-    for g, coef in zip(comp.groups, comp.coefficients_):
+    prismatic = getattr(comp, "prismatic_", np.zeros(comp.n_, dtype=bool))
+    for g, coef in zip(comp.groups_, comp.coefficients_):
         g = list(g)
-        x = (ca.sin(q0[g]) - ca.DM(comp.input_mean_[g])) / ca.DM(comp.input_scale_[g])
+        raw = ca.vertcat(*[q0[j] if prismatic[j] else ca.sin(q0[j]) for j in g]) if prismatic[g].any() \
+            else ca.sin(q0[g])
+        x = (raw - ca.DM(comp.input_mean_[g])) / ca.DM(comp.input_scale_[g])
         features = ca.vertcat(*[_monomial(x, term) for term in monomial_terms(len(g), comp.order)])
         values = ca.DM(coef).T @ features
         for j, joint in enumerate(g):

@@ -4,15 +4,19 @@ Solves, for every point of a batch at once, ::
 
     min_q  1/2 e(q)^T W e(q),   e(q) = pose_error(T_target, f(q))
 
-with ``f`` a :class:`~invcal.DHRobot`'s forward kinematics and ``W`` the
+with ``f`` a :class:`~invcal.DHRobot`'s or :class:`~invcal.model.chain.SerialChain`'s forward kinematics and ``W`` the
 diagonal pose weight (:class:`invcal.identify.identification.PoseWeights`, or
 any non-negative diagonal: zero rotation weights make it position-only). Every
 iteration is one vectorised forward-kinematics + Jacobian evaluation and one
 batched ``n x n`` solve; no Python loop runs over points.
 
 The step is Levenberg's damped Gauss-Newton step
-``(E^T W E + λ s I) dq = -E^T W e`` with ``E = ∂e/∂q`` the exact derivative
-of the residual (:func:`pose_error_jacobian`)::
+``(E^T W E + λ s N²) dq = -E^T W e`` with ``E = ∂e/∂q`` the exact derivative
+of the residual (:func:`pose_error_jacobian`) and ``N`` the joint metric
+(:func:`~invcal.compensate.base.joint_metric`: the identity for revolute
+joints, ``1 / joint_mm_per_rad`` for the mm of a prismatic one, so that the
+damping, like every comparison of joints, counts a prismatic joint's mm as
+1/500 rad; ``N = I`` on the Puma 560)::
 
     ∂e/∂q = -[ J_v ; Jr⁻¹(r) J_ω ],   r = e[3:6] = log(R_target R(q)^T)
 
@@ -20,7 +24,17 @@ of the residual (:func:`pose_error_jacobian`)::
 right Jacobian of SO(3) (:func:`so3_right_jacobian_inverse`). ``λ`` starts at
 ``damping`` (``s`` the largest diagonal entry of ``E^T W E``) and adapts per
 point: a step that does not lower the cost is rejected and ``λ`` multiplied
-by 10; an accepted one divides it by 10.
+by 10; an accepted one divides it by 10, down to ``1e-15``.
+
+**Redundant robots** (more than six joints): ``E^T W E`` has rank 6 at most,
+so the undamped system is singular and only the damping fixes the step's
+component in the null space of ``E``. As ``λ -> 0`` the damped step tends to
+the least-norm Gauss-Newton step (smallest ``|N dq|``); there ``λ`` is not
+lowered below ``damping`` (default 1e-9), so the system's condition number
+stays below about ``1 / damping`` and the null-space component of the step
+is computed to ``~1e-7`` of it rather than left to rounding. The joints
+then move from ``q0`` by (nearly) the least-norm correction. Six joints or
+fewer keep the floor of ``1e-15`` (the Puma's results unchanged).
 
 (Stepping with ``J`` in place of ``-E`` gives the same iterates to first
 order in ``r``, so it converges to the same roots of a reachable full pose.
@@ -43,6 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.pose import pose_error
+from .base import JOINT_MM_PER_RAD, joint_metric
 
 #: Below this rotation angle (rad) the coefficient of ``[r]²`` in ``Jr⁻¹(r)`` is taken from its series.
 SMALL_ANGLE_RAD = 1e-2
@@ -152,13 +167,13 @@ def tolerances_met(err, weights_diag, tol_mm, tol_rad) -> np.ndarray:
 
 
 def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-12, max_iter=50,
-               damping=1e-9) -> BatchSolution:
+               damping=1e-9, joint_mm_per_rad=JOINT_MM_PER_RAD) -> BatchSolution:
     """Find ``q`` with ``robot.fk(q) = T_target`` for a batch, starting at ``q0``.
 
     Parameters
     ----------
-    robot : DHRobot
-        Any number of joints.
+    robot : DHRobot or SerialChain
+        Any number of joints (revolute in rad, prismatic in mm).
     T_target : array_like, shape (N, 4, 4)
     q0 : array_like, shape (N, n)
     weights_diag : array_like, shape (6,), optional
@@ -171,7 +186,10 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
         with non-zero weight (none: always met).
     max_iter : int
     damping : float
-        Initial ``λ``, relative to the largest diagonal entry of ``E^T W E``.
+        Initial ``λ``, relative to the largest diagonal entry of ``E^T W E``;
+        with more than six joints also its floor (module docstring).
+    joint_mm_per_rad : float
+        The joint metric ``N`` of the damping (module docstring).
     """
     T_target = np.asarray(T_target, dtype=float)
     q = np.array(q0, dtype=float)
@@ -190,7 +208,9 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
     e = pose_error(T_target, T)
     cost = 0.5 * np.sum(w * e**2, axis=1)
     active = np.ones(N, dtype=bool)
-    eye = np.eye(n)
+    metric = joint_metric(robot, joint_mm_per_rad)
+    eye = np.diag(metric**2)
+    floor = damping if n > 6 else 1e-15
     for _ in range(max_iter):
         done = met(e)
         converged |= done & active
@@ -214,7 +234,7 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
         take = idx[better]
         q[take], T[take], J[take], e[take], cost[take] = q_try[better], T_try[better], J_try[better], \
             e_try[better], cost_try[better]
-        lam[take] = np.maximum(lam[take] / 10.0, 1e-15)
+        lam[take] = np.maximum(lam[take] / 10.0, floor)
         lam[idx[~better]] *= 10.0
         iterations[idx] += 1
         # a rejected step with damping this large cannot move any more: stop that point

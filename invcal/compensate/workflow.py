@@ -10,6 +10,13 @@ measured there; the desired pose of that row is therefore the nominal
 model's pose at those joint values. The measurement-based optimisation
 (:mod:`invcal.compensate.optimisation`) of each row gives the corrections the networks
 learn.
+
+Robots: a :class:`~invcal.DHRobot` or any :class:`~invcal.model.chain.SerialChain`
+(with the same number of joints for the nominal and the identified model).
+A prismatic joint's values and corrections are in mm, in ``qK_mm`` /
+``qK_nominal_mm`` / ``dqK_mm`` columns; the networks encode it as a length
+(:mod:`invcal.compensate.pisigma`), and a fitted compensator records the
+joint units it was fitted for (``joint_units``), checked on loading.
 """
 
 from __future__ import annotations
@@ -86,11 +93,12 @@ def fit_compensator(method, nominal, identified, identified_path, meas, training
         ridge = HYBRID_RIDGE if method == "hybrid" else RIDGE
     net = PiSigma(hidden=hidden, training=training, epochs=epochs, seed=seed, ridge=ridge if training == "lm" else 0.0)
     if method == "pisigma":
-        net.fit(q0[ok], dq[ok])
+        net.fit(q0[ok], dq[ok], joint_units=nominal.joint_units)
     else:
         net = Hybrid(KinematicCalibration(identified), net).fit(T_desired[ok], q0[ok], dq[ok]).network_
     return {"format": COMPENSATOR_FORMAT, "method": method, "identified_sha256": file_digest(identified_path),
-            "joints": int(nominal.n), "rows_used": int(ok.sum()), "rows_dropped": int((~ok).sum()),
+            "joints": int(nominal.n), "joint_units": list(nominal.joint_units),
+            "rows_used": int(ok.sum()), "rows_dropped": int((~ok).sum()),
             "base_model": "kinematic" if method == "hybrid" else None,
             "network": net.to_dict()}
 
@@ -99,8 +107,9 @@ def save_compensator(document, path) -> None:
     atomic_write_text(path, json.dumps(document, indent=1) + "\n")
 
 
-def load_compensator(path, method, identified_path, n):
-    """Read a fitted compensator and check it belongs to ``method`` and the identified model."""
+def load_compensator(path, method, identified_path, n, joint_units=None):
+    """Read a fitted compensator and check it belongs to ``method``, the identified model and (given) the joint
+    units of the robot (``"rad"`` / ``"mm"`` per joint; default all rad)."""
     path = Path(path)
     try:
         doc = json.loads(read_user_text(path, "compensator file", WorkflowError))
@@ -125,6 +134,15 @@ def load_compensator(path, method, identified_path, n):
         raise WorkflowError(f"{path}: key 'network': {net.input_mean_.size} inputs, the robot has {n} joints")
     if net.weights_.shape[0] != n:
         raise WorkflowError(f"{path}: key 'network': {net.weights_.shape[0]} outputs, the robot has {n} joints")
+    units = tuple(joint_units) if joint_units is not None else ("rad",) * n
+    fitted = doc.get("joint_units", list(net.input_units_))
+    if not isinstance(fitted, list) or not all(isinstance(u, str) for u in fitted):
+        raise WorkflowError(f"{path}: key 'joint_units': a list of 'rad' / 'mm' per joint expected, got {fitted!r}")
+    for key, have in (("joint_units", tuple(fitted)), ("network.input_units", net.input_units_)):
+        if tuple(have) != units:
+            j = next((k for k in range(min(len(have), n)) if have[k] != units[k]), 0)
+            raise WorkflowError(f"{path}: key '{key}': fitted for joint units {', '.join(map(str, have))}, but "
+                                f"joint {j + 1} of the robot is in {units[j]} ({'prismatic' if units[j] == 'mm' else 'revolute'})")
     return net
 
 
@@ -168,6 +186,7 @@ class Compensated:
     predicted: np.ndarray  #: (N, 6) pose error the identified model predicts at q (mm, rad)
     status: np.ndarray
     point_id: tuple
+    joint_units: tuple = ()  #: "rad" or "mm" per joint (the unit of q, q_nominal and dq's columns); () = all rad
 
 
 def compensate_targets(comp, identified, T_desired, q_nominal, point_id, valid=None,
@@ -204,7 +223,8 @@ def compensate_targets(comp, identified, T_desired, q_nominal, point_id, valid=N
         after[worse] = before[worse]
         predicted[valid] = after
         dq[valid & ~np.isin(status, ("ok", "converged"))] = np.nan
-    return Compensated(T_desired, q_nominal, q, dq, predicted, status, tuple(point_id))
+    return Compensated(T_desired, q_nominal, q, dq, predicted, status, tuple(point_id),
+                       tuple(getattr(identified, "joint_units", ())))
 
 
 def _known(v):
@@ -221,10 +241,11 @@ def compensated_rows(c: Compensated):
         row.update({name: float(v) for name, v in zip(("x_mm", "y_mm", "z_mm"), c.T_desired[k, :3, 3])})
         row.update({name: float(v) for name, v in zip(("qw", "qx", "qy", "qz"), quat[k])})
         n = c.q.shape[1]
+        units = tuple(c.joint_units) or ("rad",) * n
         # a value that is not known (no nominal solution, a failed correction) is left empty, never "nan"
-        row.update({f"q{j + 1}_nominal_rad": _known(c.q_nominal[k, j]) for j in range(n)})
-        row.update({f"q{j + 1}_rad": _known(c.q[k, j]) for j in range(n)})
-        row.update({f"dq{j + 1}_rad": _known(c.dq[k, j]) for j in range(n)})
+        row.update({f"q{j + 1}_nominal_{units[j]}": _known(c.q_nominal[k, j]) for j in range(n)})
+        row.update({f"q{j + 1}_{units[j]}": _known(c.q[k, j]) for j in range(n)})
+        row.update({f"dq{j + 1}_{units[j]}": _known(c.dq[k, j]) for j in range(n)})
         row["predicted_position_mm"] = _known(np.linalg.norm(c.predicted[k, :3]))
         ori = float(np.degrees(np.linalg.norm(c.predicted[k, 3:])))
         row["predicted_orientation_deg"] = ori if np.isfinite(ori) else ""  # empty: not known (a tool point)

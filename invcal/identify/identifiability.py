@@ -40,8 +40,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.parameters import is_length
-
 #: Relative rank tolerance, on the column-scaled stacked Jacobian: a singular
 #: value below ``RANK_TOL`` times the largest counts as zero, and so does a
 #: unit column whose part orthogonal to the columns kept before it is shorter
@@ -71,16 +69,26 @@ ANGLE_SCALE_RAD = 1e-3
 UNEXCITED_FRACTION = 1e-3
 #: ... and never less than this (rad): the jitter of an encoder reading of a joint held still.
 UNEXCITED_FLOOR_RAD = 1e-6
+#: The travel (mm) that stands in for "one turn" of a prismatic joint: the range of an unlimited one in
+#: :func:`generic_configurations`, and the most of its range :func:`unexcited_joints` compares a spread with.
+PRISMATIC_SPAN_MM = 1000.0
 
 
 def parameter_scales(robot, frames=False) -> np.ndarray:
-    """``(4 n [+ 12],)`` variable scales: :data:`LENGTH_SCALE_MM` for lengths, :data:`ANGLE_SCALE_RAD` for angles."""
-    return np.where(is_length(robot.n, robot.hayati, frames), LENGTH_SCALE_MM, ANGLE_SCALE_RAD)
+    """Variable scale per error entry: :data:`LENGTH_SCALE_MM` for lengths, :data:`ANGLE_SCALE_RAD` for angles."""
+    return np.where(robot.error_is_length(frames), LENGTH_SCALE_MM, ANGLE_SCALE_RAD)
 
 
-def weighted_stack(robot, q, weights_diag, frames=False) -> np.ndarray:
-    """``(6 M, 4 n [+ 12])`` stack of ``Q^(1/2) G(q_l)`` over the rows of ``q`` ``(M, n)``."""
-    G = robot.identification_jacobian(np.asarray(q, float), frames=frames)  # (M, 6, 4n [+12])
+def weighted_stack(robot, q, weights_diag, frames=False, marker=None) -> np.ndarray:
+    """``(6 M, p)`` stack of ``Q^(1/2) G(q_l)`` over the rows of ``q`` ``(M, n)``.
+
+    ``marker`` ``(M,)``: the marker each row measures, on a chain with markers.
+    """
+    q = np.asarray(q, float)
+    if marker is None:
+        G = robot.identification_jacobian(q, frames=frames)  # (M, 6, p)
+    else:
+        G = robot.identification_jacobian(q, frames=frames, marker=marker)
     G = G * np.sqrt(np.asarray(weights_diag, float))[:, None]
     return G.reshape(-1, G.shape[-1])
 
@@ -141,12 +149,27 @@ class Identifiability:
 
 
 def convention_order(names) -> np.ndarray:
-    """Indices of ``names`` in the convention's priority: base errors, tool errors, then the D-H errors in layout order."""
+    """Indices of ``names`` in the convention's priority.
+
+    Base errors, tool (or marker) errors, then on a placement chain
+    (:mod:`invcal.model.chain`) the joint offsets, then every other error in
+    layout order (the D-H errors of a D-H robot, link by link).
+    """
     names = list(names)
     frames = [k for k, n in enumerate(names) if n.startswith("dbase_")] + \
-             [k for k, n in enumerate(names) if n.startswith("dtool_")]
-    rest = [k for k in range(len(names)) if k not in set(frames)]
-    return np.array(frames + rest, dtype=int)
+             [k for k, n in enumerate(names) if n.startswith(("dtool_", "dmarker_"))]
+    offsets = [k for k, n in enumerate(names) if n.endswith((".dtheta_rad", ".doffset_mm"))]
+    first = set(frames) | set(offsets)
+    # placement errors, from the tool end back to the base: a shift along a joint's axis commutes with its
+    # motion and duplicates the next placement's shift; with the next placement first, the duplicate held is
+    # the shift along the axis itself, exactly one column (a well-conditioned choice, unlike a combination)
+    groups = {}
+    for k, n in enumerate(names):
+        if k not in first and "." in n:
+            groups.setdefault(n.rsplit(".", 1)[0], []).append(k)
+    placement = [k for group in reversed(list(groups.values())) for k in group]
+    rest = [k for k in range(len(names)) if k not in first and k not in set(placement)]
+    return np.array(frames + offsets + placement + rest, dtype=int)
 
 
 def keep_in_order(A, order, tol=RANK_TOL):
@@ -224,7 +247,7 @@ def analyse(A, names, configurations: int, keep=None) -> Identifiability:
                            sL ** 2 / float(s[0]), null, reduced, absorbed)
 
 
-def identifiability(robot, q, weights_diag, free=None, frames=False) -> Identifiability:
+def identifiability(robot, q, weights_diag, free=None, frames=False, marker=None) -> Identifiability:
     """Identifiability of ``robot``'s D-H errors from configurations ``q`` ``(M, n)``.
 
     Parameters
@@ -240,8 +263,10 @@ def identifiability(robot, q, weights_diag, free=None, frames=False) -> Identifi
         Parameters to consider; all by default.
     frames : bool
         Include the 12 base and tool errors.
+    marker : array_like of int, shape (M,), optional
+        The marker each row measures (a chain with markers).
     """
-    A = weighted_stack(robot, q, weights_diag, frames)
+    A = weighted_stack(robot, q, weights_diag, frames, marker)
     names = robot.error_names(frames)
     if free is not None:
         free = np.asarray(free, dtype=bool)
@@ -279,7 +304,8 @@ class UnexcitedJoint:
 def unexcited_joints(robot, q) -> list:
     """The joints whose commanded values in ``q`` ``(M, n)`` (rad) hardly move (:data:`UNEXCITED_FRACTION`)."""
     q = np.asarray(q, dtype=float)
-    span = np.minimum(np.asarray(robot.upper) - np.asarray(robot.lower), 2 * np.pi)
+    full = np.where(robot.prismatic, PRISMATIC_SPAN_MM, 2 * np.pi)  # a turn, or a metre of travel
+    span = np.minimum(np.asarray(robot.upper) - np.asarray(robot.lower), full)
     tol = np.maximum(UNEXCITED_FRACTION * span, UNEXCITED_FLOOR_RAD)
     spread = np.ptp(q, axis=0) if q.shape[0] else np.zeros(robot.n)
     return [UnexcitedJoint(j + 1, float(spread[j]), float(tol[j]), float(q[:, j].mean()) if q.shape[0] else 0.0)
@@ -295,10 +321,11 @@ def generic_configurations(robot, count=None, hold=None) -> np.ndarray:
     they do not move. Default ``count``: ``max(100, 3 L)`` for the ``L =
     4 n + 12`` parameters.
     """
-    count = count or max(100, 3 * (4 * robot.n + 12))
-    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
-    upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
-    upper = np.minimum(upper, lower + 2 * np.pi)
+    count = count or max(100, 3 * len(robot.error_names(True)))
+    half = np.where(robot.prismatic, PRISMATIC_SPAN_MM / 2, np.pi)
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -half)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, half)
+    upper = np.minimum(upper, lower + 2 * half)
     q = np.random.default_rng(0).uniform(lower, upper, (count, robot.n))
     for j, value in (hold or {}).items():
         q[:, j] = value
@@ -360,7 +387,13 @@ def structural_free(robot, weights_diag, frames=False, allowed=None, hold=None):
     on :func:`generic_configurations` (``hold``: joints fixed there).
     """
     allowed = np.ones(len(robot.error_names(frames)), dtype=bool) if allowed is None else np.asarray(allowed, bool)
-    A = weighted_stack(robot, generic_configurations(robot, hold=hold), weights_diag, frames)
+    q = generic_configurations(robot, hold=hold)
+    marker = None
+    if frames and robot.marker_names:  # every marker at every configuration
+        K = len(robot.marker_names)
+        marker = np.repeat(np.arange(K), q.shape[0])
+        q = np.tile(q, (K, 1))
+    A = weighted_stack(robot, q, weights_diag, frames, marker)
     scaled = np.linalg.norm(A, axis=0) * parameter_scales(robot, frames)
     effect = scaled > EFFECT_TOL * (scaled.max() if scaled.size else 0.0)
     use = allowed & effect
@@ -371,7 +404,7 @@ def structural_free(robot, weights_diag, frames=False, allowed=None, hold=None):
     return effect, free
 
 
-def select_free(robot, q, weights_diag, frames=False, allowed=None) -> Selection:
+def select_free(robot, q, weights_diag, frames=False, allowed=None, marker=None) -> Selection:
     """The parameters to identify by the convention (module docstring), and whether the measurements determine them.
 
     Parameters with no effect on the weighted measurements (a tool's rotation
@@ -394,6 +427,8 @@ def select_free(robot, q, weights_diag, frames=False, allowed=None) -> Selection
     weights_diag : array_like, shape (6,)
     frames : bool
     allowed : array_like of bool, shape (4 n [+ 12],), optional
+    marker : array_like of int, shape (M,), optional
+        The marker each row measures (a chain with markers).
     """
     q = np.asarray(q, dtype=float)
     names = robot.error_names(frames)
@@ -411,7 +446,7 @@ def select_free(robot, q, weights_diag, frames=False, allowed=None) -> Selection
     unexcited_held = [n for n, f0, f in zip(names, free_all, free) if f0 and not f]
     dropped = [n for n, a, f in zip(names, allowed, free) if a and not f]
 
-    A = weighted_stack(robot, q, weights_diag, frames)
+    A = weighted_stack(robot, q, weights_diag, frames, marker)
     norms = np.linalg.norm(A, axis=0)
     scaled = norms * parameter_scales(robot, frames)
     moves = scaled > EFFECT_TOL * (scaled.max() if scaled.size else 0.0)

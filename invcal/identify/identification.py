@@ -54,7 +54,7 @@ import scipy.optimize
 from ..errors import InputError
 from ..measure.registration import RegistrationError, register
 from ..model import symbolic
-from ..model.parameters import N_COLUMNS, N_FRAME
+from ..model.parameters import N_COLUMNS
 from ..model.pose import pose_error
 from ..model.robot import DHRobot
 from .identifiability import (
@@ -190,59 +190,140 @@ def _objective(residuals, w):
     return 0.5 * float(np.mean(np.sum(w[used] * residuals[:, used] ** 2, axis=1)))
 
 
+def marker_rows(robot, meas):
+    """``(M,)`` index of each row's marker into ``robot.marker_names``, or None when the rows measure one point.
+
+    Raises
+    ------
+    IdentificationInputError
+        Markers in the measurements that ``robot`` cannot carry (a D-H
+        robot), or a marker the robot does not have.
+    """
+    names = tuple(getattr(meas, "marker", ()) or ())
+    if not names:
+        return None
+    if not robot.marker_names:
+        raise IdentificationInputError(
+            f"{_source(meas)}: the rows measure several markers ({', '.join(dict.fromkeys(names))}); {robot.name or 'the robot'} "
+            "has none (a D-H robot measures one point: give a placement-form robot file or a URDF)")
+    try:
+        return meas.marker_index(robot.marker_names)
+    except ValueError as exc:
+        raise IdentificationInputError(f"{_source(meas)}: {exc}") from None
+
+
 def residuals_of(robot, meas, position_only=None) -> np.ndarray:
     """``(M, 6)`` residuals ``pose_error(measured, robot)`` (mm, rad); NaN rotation parts when position-only.
 
-    ``position_only`` defaults to the measurements' own (no orientation measured).
+    ``position_only`` defaults to the measurements' own (no orientation
+    measured); rows that measure markers compare with the robot's marker.
     """
     q, T = np.asarray(meas.q, float), np.asarray(meas.T, float)
     if position_only is None:
         position_only = not getattr(meas, "orientation", True)
-    if not position_only:
+    marker = marker_rows(robot, meas)
+    if not position_only and marker is None:
         return pose_error(T, robot.fk(q))
     e = np.full((q.shape[0], 6), np.nan)
-    e[:, :3] = T[:, :3, 3] - robot.fk(q)[:, :3, 3]
+    predicted = robot.fk(q)[:, :3, 3] if marker is None else robot.marker_positions(q, marker)
+    e[:, :3] = T[:, :3, 3] - predicted
     return e
+
+
+#: Robust losses of a row's squared weighted residual ``s`` (mm²), scale ``c`` (mm): ``ρ(s)`` is ``s`` (l2),
+#: ``s`` up to ``c²`` and ``2 c √s - c²`` beyond (huber), ``c² log(1 + s / c²)`` (cauchy).
+LOSSES = ("l2", "huber", "cauchy")
+#: Second derivatives: ``"gauss-newton"`` (``Σ ρ'(s) Jᵀ J``, positive semidefinite) or ``"exact"`` (CasADi's).
+HESSIANS = ("gauss-newton", "exact")
+
+
+def _rho(s, loss, scale_mm):
+    """Symbolic robust loss ``ρ(s)`` (:data:`LOSSES`) of a squared residual ``s`` (mm²)."""
+    if loss == "l2":
+        return s
+    c2 = float(scale_mm) ** 2
+    if loss == "huber":
+        return ca.if_else(s <= c2, s, 2.0 * np.sqrt(c2) * ca.sqrt(ca.fmax(s, c2)) - c2)
+    if loss == "cauchy":
+        return c2 * ca.log1p(s / c2)
+    raise ValueError(f"unknown loss {loss!r} ({', '.join(LOSSES)})")
 
 
 class _Problem:
     """The identification objective as CasADi functions of the scaled free variables.
 
-    The per-pose cost ``1/2 e^T Q e`` is one small SX function of
-    ``(q, z, Δk)``, built once and mapped over the M poses in an MX graph, so
-    its exact derivatives are built once too (a fully expanded SX objective
-    of M poses takes seconds to differentiate).
+    The per-row cost ``1/2 ρ(e^T Q e)`` is one small SX function of ``(q, z,
+    Δk, marker)``, built once and mapped over the M rows in an MX graph, so
+    its derivatives are built once too. With a prior (``prior_sd``, one
+    standard deviation per error, ``inf`` for none) the maximum a posteriori
+    objective adds ``σ² / (2 M) Σ (Δk_j / σ_j)²`` (``σ`` = ``noise_mm``, the
+    measurement noise per coordinate), the Gaussian prior's rows in the same
+    problem. ``hessian="gauss-newton"`` gives IPOPT ``Σ ρ'(s) Jᵀ Q J / M``
+    plus the prior's diagonal instead of the exact second derivatives.
     """
 
-    def __init__(self, model: DHRobot, q, T, w, free, frames=False, position_only=False):
+    def __init__(self, model, q, T, w, free, frames=False, position_only=False, marker=None, prior_sd=None,
+                 noise_mm=None, loss="l2", loss_scale_mm=None, hessian="exact"):
         self.model = model
         self.free = free
         self.frames = frames
         self.scale = parameter_scales(model, frames)[free]
         M = q.shape[0]
-        n4 = N_COLUMNS * model.n + (12 if frames else 0)
+        n_err = len(model.error_names(frames))
         qs = ca.SX.sym("q", model.n)
         Ts = ca.SX.sym("T", 4, 4)
-        dks = ca.SX.sym("dk", n4)
-        Tm = model.casadi_fk(frames)(qs, dks)
+        dks = ca.SX.sym("dk", n_err)
+        out = model.casadi_fk(frames)(qs, dks)
+        Tm, Pm = out if isinstance(out, tuple) else (out, None)
+        K = len(model.marker_names) if marker is not None else 0
+        sel = ca.SX.sym("sel", K)
+        point = ca.mtimes(Pm, sel) if K else Tm[:3, 3]
         if position_only:  # the rotation block of Ts is not measured (NaN) and never read
-            e = Ts[:3, 3] - Tm[:3, 3]
-            cost = ca.Function("cost", [qs, Ts, dks], [0.5 * ca.sum1(ca.DM(w[:3]) * e**2)])
+            r = ca.DM(np.sqrt(w[:3])) * (Ts[:3, 3] - point)
         else:
-            e = symbolic.pose_error(Ts, Tm)
-            cost = ca.Function("cost", [qs, Ts, dks], [0.5 * ca.sum1(ca.DM(w) * e**2)])
+            r = ca.DM(np.sqrt(w)) * symbolic.pose_error(Ts, Tm)
+        ss = ca.SX.sym("s")
+        rho = ca.Function("rho", [ss], [_rho(ss, loss, loss_scale_mm), ca.gradient(_rho(ss, loss, loss_scale_mm), ss)])
+        sq = ca.dot(r, r)
+        rho_s, rho_prime = rho(sq)
+        inputs = [qs, Ts, dks, sel]
+        cost = ca.Function("cost", inputs, [0.5 * rho_s])
         x = ca.MX.sym("x", int(free.sum()))
-        select = np.zeros((n4, int(free.sum())))
+        select = np.zeros((n_err, int(free.sum())))
         select[np.flatnonzero(free), np.arange(int(free.sum()))] = self.scale
         dk = ca.mtimes(ca.DM(select), x)
         T = np.where(np.isnan(T), 0.0, T) if position_only else T  # unread entries: keep NaN out of the graph
-        f = ca.sum2(cost.map(M, "serial")(ca.DM(q.T), ca.DM(np.hstack(list(T))), ca.repmat(dk, 1, M))) / M
+        onehot = np.zeros((K, M))
+        if K:
+            onehot[np.asarray(marker, dtype=int), np.arange(M)] = 1.0
+        data = [ca.DM(q.T), ca.DM(np.hstack(list(T))), dk, ca.DM(onehot)]
+        f = cost.map("costs", "serial", M, [2], [0])(*data) / M
+        self.prior_weight = None
+        prior_diag = np.zeros(n_err)
+        if prior_sd is not None:
+            sd = np.asarray(prior_sd, dtype=float)
+            prior = free & np.isfinite(sd) & (sd > 0)
+            if prior.any():
+                prior_diag[prior] = float(noise_mm) ** 2 / M / sd[prior] ** 2
+                f = f + 0.5 * ca.dot(ca.DM(prior_diag), dk**2)
+                self.prior_weight = prior_diag
         self.x = x
         self.f = f
         self.fg = ca.Function("fg", [x], [f, ca.gradient(f, x)])
+        self.hess_lag = None
+        if hessian == "gauss-newton":
+            Jr = ca.jacobian(r, dks)
+            gn = ca.Function("gn_row", inputs, [rho_prime * ca.mtimes(Jr.T, Jr)])
+            H = gn.map("gn_rows", "serial", M, [2], [0])(*data) / M + ca.diag(ca.DM(prior_diag))
+            Hx = ca.mtimes(ca.mtimes(ca.DM(select).T, H), ca.DM(select))
+            p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+            self.hess_lag = ca.Function("gn_hessian", [x, p, lam_f, lam_g], [ca.triu(lam_f * Hx)],
+                                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        elif hessian != "exact":
+            raise ValueError(f"unknown hessian {hessian!r} ({', '.join(HESSIANS)})")
 
     def delta(self, x):
-        """The full error vector ``(4 n [+ 12],)`` of scaled free variables ``x``."""
+        """The full error vector of scaled free variables ``x``."""
         dk = np.zeros(self.free.size)
         dk[self.free] = self.scale * np.asarray(x, dtype=float).ravel()
         return dk
@@ -268,14 +349,15 @@ def _result(method, model, meas, w, free, delta, success, status, iterations, se
     position_only = extra.get("position_only")
     before = residuals_of(model, meas, position_only)
     after = residuals_of(robot, meas, position_only)
-    n4 = N_COLUMNS * model.n
+    n4 = model.n_kinematic
     frame = delta[n4:].copy() if delta.size > n4 else None
-    return IdentificationResult(method, model, robot, delta[:n4].reshape(model.n, N_COLUMNS), free, bool(success),
+    kinematic = delta[:n4].reshape(model.n, N_COLUMNS) if isinstance(model, DHRobot) else delta[:n4].copy()
+    return IdentificationResult(method, model, robot, kinematic, free, bool(success),
                                 status, int(iterations), float(seconds), _objective(after, w), before, after,
                                 message, extra, frame, info)
 
 
-def _checked(result, q, w, frames):
+def _checked(result, q, w, frames, marker=None):
     """Refuse a solution along which the chosen free parameters are not identifiable.
 
     A given free set may be rank deficient at the start (all 24 D-H errors of
@@ -286,7 +368,7 @@ def _checked(result, q, w, frames):
     The free set's condition number there goes to ``extra["condition_number"]``.
     """
     try:
-        info = identifiability(result.robot, q, w, result.free, frames)
+        info = identifiability(result.robot, q, w, result.free, frames, marker)
     except ValueError as exc:  # a free parameter with no effect at all at the solution
         info = None
         reason = str(exc)
@@ -413,7 +495,8 @@ def _warnings(result, start_tool, given_tool):
 
 def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=None, method="ipopt",
              tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True,
-             progress=None) -> IdentificationResult:
+             progress=None, choose=None, prior_sd=None, noise_mm=None, loss="l2", loss_scale_mm=None,
+             hessian="exact") -> IdentificationResult:
     """Identify the D-H errors of ``model`` (and with ``frames`` its base and tool) from measurements.
 
     Parameters
@@ -456,6 +539,26 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         Called with one line (what is solved for, how many parameters) when
         every check has passed, just before the solve: a refusal comes
         before it.
+    choose : array_like of bool, optional
+        Over ``model.error_names(frames)``: the parameters the user allows
+        (``--free offsets``, names, patterns); the convention then picks the
+        identifiable ones among them. Default all.
+    prior_sd : array_like, optional
+        One prior standard deviation per error (mm or rad; ``inf``: none):
+        the maximum a posteriori estimate with a Gaussian prior on each
+        error, as extra residual rows in the same IPOPT problem.
+    noise_mm : float, optional
+        The measurement noise per coordinate that weighs the data against the
+        prior; default estimated from the fit itself (empirical Bayes: the
+        residual sum of squares over the data's degrees of freedom left,
+        iterated to a fixed point, :data:`NOISE_ITERATIONS` solves at most).
+    loss : {"l2", "huber", "cauchy"}
+        Robust loss on each measured point's weighted residual (:data:`LOSSES`).
+    loss_scale_mm : float, optional
+        The robust loss's scale; default from an l2 fit:
+        :data:`LOSS_SCALE_FACTOR` times the robust (median) residual.
+    hessian : {"exact", "gauss-newton"}
+        IPOPT's second derivatives (:data:`HESSIANS`).
 
     Returns
     -------
@@ -478,6 +581,21 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         Ctrl-C during the solve (never reported as a solver failure).
     """
     q, T = _check_inputs(model, meas)
+    if loss not in LOSSES:
+        raise IdentificationInputError(f"unknown loss {loss!r} ({', '.join(LOSSES)})")
+    if hessian not in HESSIANS:
+        raise IdentificationInputError(f"unknown hessian {hessian!r} ({', '.join(HESSIANS)})")
+    names_meas = tuple(dict.fromkeys(getattr(meas, "marker", ()) or ()))
+    if names_meas:
+        if not hasattr(model, "with_markers"):
+            marker_rows(model, meas)  # raises: a D-H robot has no markers
+        if not frames:
+            raise IdentificationInputError(f"{_source(meas)}: several markers are identified with the base and "
+                                           "their points (frames=True)")
+        known = model.markers
+        model = model.with_markers({nm: known.get(nm, np.zeros(3)) for nm in names_meas})
+        tool = "point"
+    marker = marker_rows(model, meas)
     measured_orientation = getattr(meas, "orientation", True)
     tool = tool or ("frame" if measured_orientation else "point")
     if tool not in ("point", "frame"):
@@ -490,35 +608,49 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     w = weights.diagonal().copy()
     if position_only:
         w[3:] = 0.0
-    n_dh = N_COLUMNS * model.n
+    n_dh = model.n_kinematic
     M = q.shape[0]
     per, kind = (3, "positions") if position_only else (6, "poses")
-    extra = {"position_only": position_only, "tool": tool if frames else None}
-    allowed = np.ones(n_dh + (N_FRAME if frames else 0), dtype=bool)
-    if frames and tool == "point":
+    extra = {"position_only": position_only, "tool": tool if frames else None, "loss": loss, "hessian": hessian}
+    allowed = np.ones(len(model.error_names(frames)), dtype=bool)
+    if frames and tool == "point" and marker is None:
         allowed[n_dh + 9 : n_dh + 12] = False  # the tool's rotation moves no point
+    if choose is not None:
+        choose = np.asarray(choose, dtype=bool)
+        if choose.shape != allowed.shape:
+            raise IdentificationInputError(f"choose must have {allowed.size} entries, got {choose.shape}")
+        allowed &= choose
     if free is None:  # the count the convention gives the nominal model, before a registration that needs 3 poses
         _enough(meas, M, per, int(structural_free(model, w, frames, allowed)[1].sum()), kind)
     start = model
     given_tool = model.tool[:3, 3].copy() if not np.array_equal(model.tool, np.eye(4)) else None
     if frames and registration:
+        guess = None
+        if marker is not None:
+            guess = model.marker_points if np.any(model.marker_points) else None
+        elif model.has_frames:
+            guess = model.tool[:3, 3]
         try:
             reg = register(model, q, T[:, :3, 3], None if (position_only or tool == "point") else T[:, :3, :3],
-                           tool_guess=model.tool[:3, 3] if model.has_frames else None,
-                           tol_mm=REGISTRATION_TOL_MM, max_iter=REGISTRATION_MAX_ITER)
+                           tool_guess=guess, tol_mm=REGISTRATION_TOL_MM, max_iter=REGISTRATION_MAX_ITER,
+                           marker=marker)
         except RegistrationError as exc:
             raise IdentificationInputError(f"{_source(meas)}: registration of the nominal model onto the "
                                            f"measurements failed: {exc}") from None
-        tool_frame = reg.tool
-        if tool == "point" and model.has_frames:
-            tool_frame[:3, :3] = model.tool[:3, :3]
-        start = model.with_frames(reg.base, tool_frame, tool_point=tool == "point")
+        if marker is not None:
+            start = model.with_frames(reg.base, None, tool_point=True).with_markers(
+                dict(zip(model.marker_names, reg.markers)))
+        else:
+            tool_frame = reg.tool
+            if tool == "point" and model.has_frames:
+                tool_frame[:3, :3] = model.tool[:3, :3]
+            start = model.with_frames(reg.base, tool_frame, tool_point=tool == "point")
         extra["registration"] = {"rms_mm": reg.rms_mm, "iterations": reg.iterations, "converged": reg.converged,
                                  "step_mm": reg.step_mm, "description": reg.describe()}
         extra["as_given"] = _as_given(model, meas, position_only)
     if frames and not registration:
         start = model.with_frames(model.base, model.tool, tool_point=tool == "point")
-    selection = select_free(start, q, w, frames, allowed)
+    selection = select_free(start, q, w, frames, allowed, marker)
     extra["identifiability"] = selection.info
     extra["unidentifiable"] = list(selection.info.null_space)
     extra["no_effect"] = list(selection.no_effect)
@@ -526,6 +658,8 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     extra["unexcited"] = [str(u) for u in selection.unexcited]
     extra["unexcited_held"] = list(selection.unexcited_held)
     names = start.error_names(frames)
+    if choose is not None:
+        extra["not_chosen"] = [nm for nm, c in zip(names, choose) if not c]
     if free is None:
         free = selection.free
         extra["dropped"] = list(selection.dropped)
@@ -534,7 +668,8 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
             raise NotIdentifiableError(f"{_source(meas)}: the {M} {kind} do not determine the {int(free.sum())} free "
                                        f"parameters ({_undetermined(selection, names)}); measure more, and more "
                                        "varied, poses")
-        extra["condition_number_start"] = selection.free_info.condition_number
+        if selection.free_info is not None:
+            extra["condition_number_start"] = selection.free_info.condition_number
     else:
         free = np.asarray(free, dtype=bool)
         if free.shape != allowed.shape:
@@ -549,35 +684,204 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
             raise NotIdentifiableError(f"{_source(meas)}: {', '.join(extra['unexcited'])} does not move, so "
                                        f"{', '.join(still)} cannot be identified; leave them out of the free set")
         extra["dropped"] = [nm for nm, f in zip(names, free) if not f]
+    if prior_sd is not None:
+        prior_sd = np.asarray(prior_sd, dtype=float)
+        if prior_sd.shape != allowed.shape or np.any(np.isnan(prior_sd)) or np.any(prior_sd <= 0):
+            raise IdentificationInputError(f"prior_sd must have {allowed.size} positive entries (inf: no prior)")
+        if not np.any(np.isfinite(prior_sd[free])):
+            prior_sd = None
     if progress is not None:
-        what = "D-H errors, base and tool" if frames else "D-H errors"
-        progress(f"identifying {what} ({int(free.sum())} parameters, {len(extra['dropped'])} held at nominal) from "
-                 f"{M} {'poses' if measured_orientation else 'positions (position-only)'} ({method}) ...")
-    problem = _Problem(start, q, T, w, free, frames, position_only)
+        what = ("kinematic errors, base and markers" if marker is not None else
+                "kinematic errors, base and tool" if frames else "kinematic errors")
+        extras = "".join([", with a prior" if prior_sd is not None else "",
+                          f", {loss} loss" if loss != "l2" else ""])
+        progress(f"identifying {what} ({int(free.sum())} parameters, {len(extra['dropped'])} held at nominal{extras}) "
+                 f"from {M} {'poses' if measured_orientation else 'positions (position-only)'} ({method}) ...")
     model = start
+    settings = {"method": method, "tol": tol, "max_iter": max_iter, "hessian": hessian}
     x0 = np.zeros(int(free.sum()))
+    seconds = 0.0
+    iterations = 0
+
+    def solve(noise, scale, x_start):
+        problem = _Problem(start, q, T, w, free, frames, position_only, marker, prior_sd, noise, loss if scale else "l2",
+                           scale, hessian)
+        out = _solve(problem, x_start, **settings)
+        return problem, out
+
+    scale = loss_scale_mm
+    rounds = []
+    if loss != "l2" and scale is None:  # the scale from an l2 fit's robust residual
+        problem, out = solve(noise_mm or 1.0, None, x0)
+        seconds += out["seconds"]
+        iterations += out["iterations"]
+        e = residuals_of(start.with_errors(problem.delta(out["x"])), meas, position_only)
+        scale = LOSS_SCALE_FACTOR * float(np.median(np.linalg.norm(np.nan_to_num(e[:, :3]), axis=1)))
+        scale = max(scale, 1e-6)
+        rounds.append({"what": "l2 fit for the loss scale", "status": out["status"], "iterations": out["iterations"]})
+        x0 = np.asarray(out["x"], dtype=float).ravel()
+    noise = noise_mm
+    if prior_sd is not None and noise is None:
+        # from below: a prior this weak only steadies what the data leave undetermined, so the first fit is
+        # (nearly) the unregularised one and its residuals estimate the noise well; the fixed point follows in
+        # one or two more solves (from above, a strong prior would leave large residuals that keep it strong)
+        noise = NOISE_START_FRACTION * _coordinate_rms(residuals_of(start, meas, position_only), w)
+    for k in range(NOISE_ITERATIONS if (prior_sd is not None and noise_mm is None) else 1):
+        problem, out = solve(noise if noise is not None else 1.0, scale, x0)
+        seconds += out["seconds"]
+        iterations += out["iterations"]
+        x0 = np.asarray(out["x"], dtype=float).ravel()
+        if prior_sd is None or noise_mm is not None:
+            break
+        estimate = _noise_estimate(start, problem, x0, meas, q, w, frames, marker, position_only)
+        rounds.append({"what": "MAP with the noise estimate", "noise_mm": noise, "status": out["status"],
+                       "iterations": out["iterations"], "next_noise_mm": estimate})
+        converged = abs(estimate - noise) <= NOISE_RTOL * noise
+        noise = estimate  # reported (and the posterior's) even when this solve failed: never the tiny start
+        if converged or not out["success"]:
+            break
+    while loss != "l2" and loss_scale_mm is None and out["success"] and len(rounds) < LOSS_SCALE_ROUNDS:
+        # the l2 fit's residuals carry the outliers' pull, so its scale is too wide; re-estimate it from the
+        # robust fit's residuals, refitting while it shrinks by more than half
+        e = residuals_of(start.with_errors(problem.delta(out["x"])), meas, position_only)
+        narrower = max(LOSS_SCALE_FACTOR * float(np.median(np.linalg.norm(np.nan_to_num(e[:, :3]), axis=1))), 1e-6)
+        if narrower >= 0.5 * scale:
+            break
+        rounds.append({"what": f"{loss} fit at scale {scale:.4g} mm", "status": out["status"],
+                       "iterations": out["iterations"], "next_scale_mm": narrower})
+        scale = narrower
+        problem, out = solve(noise if noise is not None else 1.0, scale, x0)
+        seconds += out["seconds"]
+        iterations += out["iterations"]
+        x0 = np.asarray(out["x"], dtype=float).ravel()
+    extra["rounds"] = rounds
+    if loss != "l2":
+        extra["loss_scale_mm"] = scale
+    if prior_sd is not None:
+        extra["prior_sd"] = prior_sd
+        extra["noise_mm"] = noise
+    extra.update(out["extra"])
+    result = _result(method, model, meas, w, free, problem.delta(out["x"]), out["success"], out["status"],
+                     iterations, seconds, extra=extra)
+    # the data must determine the free set at the solution, prior or not: a prior steadies what they determine
+    # poorly, it never stands in for measurements that cannot tell parameters apart
+    result = _checked(result, q, w, frames, marker)
+    result.extra["posterior"] = posterior(result, q, w, frames, marker, prior_sd, noise)
+    if loss != "l2":
+        norms = np.linalg.norm(np.nan_to_num(result.residuals[:, :3]), axis=1)
+        result.extra["outliers"] = [int(i) for i in np.flatnonzero(norms > OUTLIER_FACTOR * scale)]
+    result.extra["warnings"] = _warnings(result, start.tool[:3, 3].copy(), given_tool) if result.success else []
+    return result
+
+
+#: The robust loss's default scale: this many times the median residual (mm) of an l2 fit; for Gaussian
+#: noise the median 3-D residual is 1.54 σ, so the scale sits near 3 σ and inliers keep a weight near 1.
+LOSS_SCALE_FACTOR = 2.0
+#: At most this many fits in all to settle the default scale (the l2 fit, then robust fits while it shrinks).
+LOSS_SCALE_ROUNDS = 4
+#: A row is listed as outlying when its residual after a robust fit exceeds this many loss scales.
+OUTLIER_FACTOR = 2.0
+#: Empirical-Bayes noise estimate: at most this many MAP solves, stopping at this relative change.
+NOISE_ITERATIONS = 4
+NOISE_RTOL = 0.05
+#: The first MAP solve weighs the prior with this fraction of the start's residual RMS as the noise.
+NOISE_START_FRACTION = 1e-3
+
+
+def _coordinate_rms(e, w):
+    """RMS of the weighted residual per measured coordinate (mm)."""
+    used = w > 0
+    r = np.nan_to_num(e[:, used]) * np.sqrt(w[used])
+    return float(np.sqrt(np.mean(r**2)))
+
+
+def _weighted_jacobian(robot, q, w, frames, marker, free):
+    """``(rows, p)`` weighted identification Jacobian of the free errors, measured rows only."""
+    A = weighted_stack(robot, q, w, frames, marker)
+    rows = np.tile(w > 0, q.shape[0])
+    return A[rows][:, free]
+
+
+def _noise_estimate(start, problem, x, meas, q, w, frames, marker, position_only):
+    """``sqrt(RSS / (N - p_eff))``: the noise per coordinate the fit leaves, ``p_eff`` the hat matrix's trace."""
+    robot = start.with_errors(problem.delta(x))
+    e = residuals_of(robot, meas, position_only)
+    used = w > 0
+    r = np.nan_to_num(e[:, used]) * np.sqrt(w[used])
+    A = _weighted_jacobian(robot, q, w, frames, marker, problem.free)
+    JtJ = A.T @ A
+    prior = (problem.prior_weight[problem.free] if problem.prior_weight is not None else 0.0) * q.shape[0]
+    # prior_weight = σ² / (M σ_j²), so M prior_weight = σ² Λ: the Hessian of 2 M f is Jᵀ J + σ² Λ
+    H = JtJ + np.diag(np.atleast_1d(prior) * np.ones(JtJ.shape[0]))
+    p_eff = float(np.trace(np.linalg.solve(H, JtJ)))
+    return float(np.sqrt(np.sum(r**2) / max(r.size - p_eff, 1.0)))
+
+
+def posterior(result, q, w, frames, marker, prior_sd, noise_mm) -> dict:
+    """Standard deviations and strong correlations of the free errors (posterior covariance, Gauss-Newton).
+
+    ``C = σ² (Jᵀ J + σ² Λ)⁻¹`` at the identified model, ``J`` the weighted
+    identification Jacobian of the free errors, ``Λ`` the prior precision
+    (``1/σ_j²``; zero without a prior), ``σ`` the noise (the given or
+    estimated one; without a prior the residual RMS per coordinate over the
+    degrees of freedom left).
+    """
+    free = result.free
+    names = [nm for nm, f in zip(result.model.error_names(frames), free) if f]
+    A = _weighted_jacobian(result.robot, q, w, frames, marker, free)
+    JtJ = A.T @ A
+    used = w > 0
+    r = np.nan_to_num(result.residuals[:, used]) * np.sqrt(w[used])
+    if noise_mm is None:
+        noise_mm = float(np.sqrt(np.sum(r**2) / max(r.size - len(names), 1)))
+    lam = np.zeros(len(names))
+    if prior_sd is not None:
+        sd = np.asarray(prior_sd, dtype=float)[free]
+        lam = np.where(np.isfinite(sd), 1.0 / sd**2, 0.0)
+    H = JtJ / noise_mm**2 + np.diag(lam)
+    try:
+        C = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return {"noise_mm": noise_mm, "sd": {}, "correlated": [], "note": "singular posterior precision"}
+    sd_post = np.sqrt(np.clip(np.diag(C), 0.0, None))
+    if not np.all(np.isfinite(C)) or np.any(sd_post == 0):
+        return {"noise_mm": noise_mm, "sd": {}, "correlated": [], "note": "singular posterior precision"}
+    rho = C / np.outer(sd_post, sd_post)
+    strong = [(names[i], names[j], float(rho[i, j])) for i in range(len(names)) for j in range(i + 1, len(names))
+              if abs(rho[i, j]) > CORRELATION_FLAG]
+    scaled = A / np.linalg.norm(A, axis=0)
+    sv = np.linalg.svd(scaled, compute_uv=False)
+    return {"noise_mm": float(noise_mm), "sd": dict(zip(names, map(float, sd_post))),
+            "correlated": strong, "condition_number": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")}
+
+
+#: Correlations of identified errors above this (absolute) are flagged in the report.
+CORRELATION_FLAG = 0.9
+
+
+def _solve(problem, x0, method, tol, max_iter, hessian):
+    """Run IPOPT or BFGS on a :class:`_Problem` from ``x0``; a dict with x, success, status, iterations, seconds."""
     if method == "ipopt":
-        solver = ca.nlpsol(
-            "identification", "ipopt", {"x": problem.x, "f": problem.f},
-            {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-             "ipopt.tol": tol, "ipopt.max_iter": max_iter},
-        )
+        options = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
+                   "ipopt.max_iter": max_iter}
+        if problem.hess_lag is not None:
+            options["hess_lag"] = problem.hess_lag
+        solver = ca.nlpsol("identification", "ipopt", {"x": problem.x, "f": problem.f}, options)
         t0 = time.perf_counter()
         with _InterruptWatch():
             sol = solver(x0=x0)
         seconds = time.perf_counter() - t0
         stats = solver.stats()
         status = stats["return_status"]
-        result = _result("ipopt", model, meas, w, free, problem.delta(sol["x"]), status == "Solve_Succeeded",
-                         status, stats["iter_count"], seconds, extra=extra)
-    elif method == "bfgs":
+        return {"x": np.asarray(sol["x"], dtype=float).ravel(), "success": status == "Solve_Succeeded",
+                "status": status, "iterations": int(stats["iter_count"]), "seconds": seconds, "extra": {}}
+    if method == "bfgs":
         def fun(x):
             f, g = problem.fg(x)
             return float(f), np.asarray(g, dtype=float).ravel()
 
         t0 = time.perf_counter()
-        res = scipy.optimize.minimize(fun, x0, jac=True, method="BFGS",
-                                      options={"gtol": tol, "maxiter": max_iter})
+        res = scipy.optimize.minimize(fun, x0, jac=True, method="BFGS", options={"gtol": tol, "maxiter": max_iter})
         seconds = time.perf_counter() - t0
         success, message = bool(res.success), str(res.message)
         gradient = float(np.max(np.abs(res.jac))) if np.size(res.jac) else 0.0
@@ -589,15 +893,9 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
             success = True
             message = (f"converged to rounding: {message.rstrip('.')}; step left {step:.2g} scaled units "
                        f"(<= {BFGS_PRECISION_STEP:g}), gradient {gradient:.2g}")
-        result = _result("bfgs", model, meas, w, free, problem.delta(res.x), success, message,
-                         res.nit, seconds, extra={**extra, "function_evaluations": int(res.nfev),
-                                                  "gradient_inf_norm": gradient,
-                                                  "step_left": step})
-    else:
-        raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
-    result = _checked(result, q, w, frames)
-    result.extra["warnings"] = _warnings(result, start.tool[:3, 3].copy(), given_tool) if result.success else []
-    return result
+        return {"x": res.x, "success": success, "status": message, "iterations": int(res.nit), "seconds": seconds,
+                "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step}}
+    raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
 
 
 def identify_linear(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=None,

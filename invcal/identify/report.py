@@ -18,6 +18,8 @@ def parameter_rows(result, identifiable=None):
     ``nominal`` is 0.
     """
     model = result.model
+    if not hasattr(model, "parameter_table"):
+        return _chain_parameter_rows(result, identifiable)
     table = model.parameter_table
     n4 = N_COLUMNS * model.n
     free_all = np.asarray(result.free, bool)
@@ -46,6 +48,137 @@ def parameter_rows(result, identifiable=None):
                          "error": float(result.frame_errors[k]), "identified": float(result.frame_errors[k]),
                          "free": bool(free_all[n4 + k]), "identifiable": bool(ident_all[n4 + k])})
     return rows
+
+
+def _sd_of(result):
+    return (result.extra.get("posterior") or {}).get("sd") or {}
+
+
+def _chain_parameter_rows(result, identifiable=None):
+    """``parameters.csv`` of a placement chain: one row per error of :mod:`invcal.model.chain`'s layout.
+
+    Columns ``joint, parameter, unit, nominal, error, identified, sd, free,
+    identifiable``: ``joint`` the joint (or flange link, ``base``, ``marker
+    NAME``, ``tool``), ``parameter`` the error's name after the joint's
+    (``dx``, ``drz``, ``dtheta``...), ``nominal`` the nominal value where the
+    error adds to one (joint offsets; the markers' start points), else 0;
+    ``sd`` the posterior standard deviation (empty where not identified).
+    """
+    model = result.model
+    frames = result.frame_errors is not None
+    names = model.error_names(frames)
+    values = np.concatenate([np.ravel(result.delta), result.frame_errors if frames else []])
+    free = np.asarray(result.free, bool)
+    ident = free if identifiable is None else np.asarray(identifiable, bool)
+    sd = _sd_of(result)
+    offsets = dict(zip(model.offset_index(), model.offsets))
+    markers = model.marker_points.ravel() if frames and model.marker_names else None
+    rows = []
+    for k, name in enumerate(names):
+        nominal = float(offsets.get(k, 0.0))
+        if name.startswith("dmarker_"):
+            joint, axis_unit = f"marker {name[8:].rsplit('_', 2)[0]}", name.rsplit("_", 2)[-2:]
+            parameter, unit = "d" + axis_unit[0], axis_unit[1]
+            nominal = float(markers[k - model.n_kinematic - 6])
+        elif name.startswith(("dbase_", "dtool_")):
+            frame, axis, unit = name[1:].split("_")
+            joint, parameter = frame, "d" + axis
+        else:
+            joint, rest = name.rsplit(".", 1)
+            parameter, unit = rest.rsplit("_", 1)
+        rows.append({"joint": joint, "parameter": parameter, "unit": unit, "nominal": nominal,
+                     "error": float(values[k]), "identified": nominal + float(values[k]),
+                     "sd": sd.get(name, ""), "free": bool(free[k]), "identifiable": bool(ident[k])})
+    return rows
+
+
+def _finite(x):
+    """A JSON-safe number: None for inf / NaN."""
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
+def summary_json(result, meas, options) -> dict:
+    """``summary.json`` of ``invcal identify``: the status and the figures a script reads.
+
+    ``status, success, iterations, seconds, n_free, condition_number`` (of
+    the column-scaled Jacobian of the free errors at the result),
+    ``position_rms_mm / _mean_mm / _max_mm`` over the measured points (and
+    ``by_marker``), the noise estimate, the loss and its scale, the outlying
+    rows, and the options.
+    """
+    e = result.residuals
+    dist = np.linalg.norm(np.nan_to_num(e[:, :3]), axis=1)
+    extra = result.extra
+    post = extra.get("posterior") or {}
+    out = {
+        "status": result.status, "success": bool(result.success), "method": result.method,
+        "iterations": int(result.iterations), "seconds": float(result.time_s), "n_free": int(result.free.sum()),
+        "n_held": len(extra.get("dropped", [])), "condition_number": _finite(extra.get("condition_number")),
+        "position_rms_mm": float(np.sqrt(np.mean(dist**2))), "position_mean_mm": float(dist.mean()),
+        "position_max_mm": float(dist.max()), "n_points": int(dist.size),
+        "noise_mm": _finite(post.get("noise_mm")), "loss": extra.get("loss", "l2"),
+        "loss_scale_mm": _finite(extra.get("loss_scale_mm")),
+        "outliers": [str(meas.point_id[i]) or str(i + 1) for i in extra.get("outliers", [])],
+        "options": options,
+    }
+    if not extra.get("position_only"):
+        ang = np.degrees(np.linalg.norm(e[:, 3:], axis=1))
+        out.update(orientation_rms_deg=float(np.sqrt(np.mean(ang**2))), orientation_max_deg=float(ang.max()))
+    markers = tuple(getattr(meas, "marker", ()) or ())
+    if markers:
+        names = np.array(markers)
+        out["by_marker"] = {m: {"position_rms_mm": float(np.sqrt(np.mean(dist[names == m] ** 2))),
+                                "n_points": int(np.sum(names == m))} for m in dict.fromkeys(markers)}
+    return out
+
+
+def posterior_lines(result) -> list:
+    """``report.md`` lines: each free parameter's posterior SD, the strong correlations, the condition number."""
+    post = result.extra.get("posterior") or {}
+    sd = post.get("sd") or {}
+    lines = ["", "## Uncertainty (posterior covariance, Gauss-Newton at the result)", ""]
+    prior = result.extra.get("prior_sd")
+    noise = post.get("noise_mm")
+    lines.append(f"- measurement noise per coordinate: {noise:.4g} mm "
+                 + ("(estimated: residual sum of squares over the degrees of freedom left)"
+                    if result.extra.get("noise_mm") is None or prior is None else "")
+                 if noise is not None else "- measurement noise: not estimated")
+    if prior is not None:
+        finite = np.isfinite(prior)
+        lines.append(f"- prior: Gaussian on {int(finite.sum())} kinematic errors (maximum a posteriori), the base, "
+                     "tool and markers without")
+    cond = post.get("condition_number")
+    if cond is not None:
+        lines.append(f"- condition number of the kept set (column-scaled Jacobian of the free errors at the result): "
+                     f"{cond:.4g}")
+    strong = post.get("correlated") or []
+    if strong:
+        lines.append(f"- correlations above {0.9:g} in magnitude ({len(strong)}; these pairs trade against each "
+                     "other, measure poses that separate them):")
+        lines += [f"  - `{a}` and `{b}`: {r:+.3f}" for a, b, r in strong[:40]]
+        if len(strong) > 40:
+            lines.append(f"  - ... and {len(strong) - 40} more")
+    else:
+        lines.append("- no correlation above 0.9 in magnitude")
+    if sd:
+        lines += ["", "| parameter | identified error | posterior SD |", "|---|---|---|"]
+        names = result.model.error_names(result.frame_errors is not None)
+        values = np.concatenate([np.ravel(result.delta), result.frame_errors if result.frame_errors is not None
+                                 else []])
+        for name, value, f in zip(names, values, result.free):
+            if f and name in sd:
+                lines.append(f"| `{name}` | {value:.6g} | {sd[name]:.3g} |")
+    outliers = result.extra.get("outliers")
+    if outliers is not None:
+        title = (f"## Outlying rows ({result.extra.get('loss')} loss, scale "
+                 f"{result.extra.get('loss_scale_mm', float('nan')):.4g} mm)")
+        lines += ["", title, ""]
+        if outliers:
+            norms = np.linalg.norm(np.nan_to_num(result.residuals[:, :3]), axis=1)
+            lines += [f"- row {i + 1}: residual {norms[i]:.4g} mm" for i in outliers[:100]]
+        else:
+            lines.append("- none")
+    return lines
 
 
 def residual_rows(result, point_id):
@@ -128,7 +261,7 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
     stats = result.statistics()
     extra = result.extra
     orientation = not extra.get("position_only")
-    hayati = [str(i + 1) for i in np.flatnonzero(result.model.hayati)]
+    hayati = [str(i + 1) for i in np.flatnonzero(getattr(result.model, "hayati", []))]
     frames = result.frame_errors is not None
     what = (f"D-H errors, base frame and tool {extra.get('tool') or 'frame'}" if frames else "D-H errors")
     lines = [f"# Identification of {result.model.name or 'robot'}", ""]
@@ -144,14 +277,22 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
         f"{result.time_s:.3f} s" + (f" ({result.message})" if result.message else ""),
         (f"- weights: Q = diag(1, 1, 1, L², L², L²) / mm², L = {weights.balance_mm_per_rad:g} mm/rad" if orientation
          else "- residuals: measured minus model position (mm), unweighted"),
-        f"- Hayati links (β identified instead of d): {', '.join(hayati) or 'none'}",
+        (f"- Hayati links (β identified instead of d): {', '.join(hayati) or 'none'}" if hasattr(result.model, "hayati")
+         else f"- placement chain: {result.model.n} joints ({', '.join(result.model.joint_names)}), errors in each "
+         "joint's axis frame (invcal.model.chain)"),
         f"- parameters identified: {int(result.free.sum())} of {result.free.size} ({what})",
     ]
     if "registration" in extra:
         reg = extra["registration"]
         lines.append(f"- start: closed-form registration (Kabsch) of the nominal model onto the measurements, "
                      f"RMS {reg['rms_mm']:.4f} mm; " + reg.get("description", f"{reg['iterations']} iterations"))
-    if frames:
+    markers = getattr(result.robot, "marker_names", ())
+    if frames and markers:
+        lines += [f"- identified base (robot base frame in the instrument frame): {_pose_line(result.robot.base)}",
+                  *[f"- identified marker `{m}` (a point in the {result.robot.flange_name} frame): x {p[0]:.4f}, "
+                    f"y {p[1]:.4f}, z {p[2]:.4f} mm" for m, p in zip(markers, result.robot.marker_points)],
+                  f"- {convention_sentence(result)}"]
+    elif frames:
         lines += [f"- identified base (robot base frame in the instrument frame): {_pose_line(result.robot.base)}",
                   f"- identified tool (measured {extra.get('tool') or 'frame'} in the flange frame): "
                   f"{_pose_line(result.robot.tool)}"
@@ -209,5 +350,9 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
                       *[f"  - `{a}`" for a in info.absorbed]]
     if extra.get("no_effect"):
         lines.append(f"- no effect on the measurements (left at zero): {', '.join(extra['no_effect'])}")
-    lines += [f"- left at zero error (held at nominal): {', '.join(extra.get('dropped', [])) or 'none'}", ""]
+    lines += [f"- left at zero error (held at nominal): {', '.join(extra.get('dropped', [])) or 'none'}"]
+    if extra.get("not_chosen"):
+        lines.append(f"- not chosen (--free): {len(extra['not_chosen'])} errors")
+    lines += posterior_lines(result)
+    lines.append("")
     return "\n".join(lines)

@@ -122,6 +122,8 @@ class Registration:
     step_mm: float = float("nan")
     tol_mm: float = float("nan")
     max_iter: int = 0
+    #: ``(K, 3)`` marker points in tool (flange) coordinates (mm) when several markers were registered, else None
+    markers: np.ndarray = None
 
     def describe(self) -> str:
         """One sentence: what the iterations are and whether they converged."""
@@ -133,7 +135,8 @@ class Registration:
                 f"moved {self.step_mm:.3g} mm in the last; the identification refines it)")
 
 
-def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, max_iter=200) -> Registration:
+def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, max_iter=200,
+             marker=None) -> Registration:
     """Base frame and tool point (and tool rotation) that put ``model`` best onto measurements.
 
     Parameters
@@ -147,8 +150,12 @@ def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, 
         Measured points in instrument coordinates (mm).
     rotations : array_like, shape (M, 3, 3), optional
         Measured orientations: also register the tool's rotation.
-    tool_guess : array_like, shape (3,), optional
-        Starting tool point (mm, flange coordinates); default the flange origin.
+    tool_guess : array_like, shape (3,) or (K, 3), optional
+        Starting tool point (mm, flange coordinates), one per marker with
+        ``marker``; default the flange origin.
+    marker : array_like of int, shape (M,), optional
+        Which of ``K`` points on the tool each row measures (several markers
+        on a hand plate): each gets its own point, the base is shared.
 
     Returns
     -------
@@ -163,27 +170,34 @@ def register(model, q, positions, rotations=None, tool_guess=None, tol_mm=1e-9, 
     F = bare.fk(np.asarray(q, dtype=float))
     Rl, pl = F[:, :3, :3], F[:, :3, 3]
     m = np.asarray(positions, dtype=float)
-    x = np.zeros(3) if tool_guess is None else np.asarray(tool_guess, dtype=float).copy()
+    k = np.zeros(m.shape[0], dtype=int) if marker is None else np.asarray(marker, dtype=int)
+    K = int(k.max()) + 1 if k.size else 1
+    x = np.zeros((K, 3)) if tool_guess is None else np.array(np.broadcast_to(tool_guess, (K, 3)), dtype=float)
     converged = False
     step = float("nan")
     it = 0
     for it in range(1, max_iter + 1):
-        RB, tB = kabsch(np.einsum("lij,j->li", Rl, x) + pl, m)
-        local = (m - tB) @ RB - pl  # B^-1 m_l - p_l = R_l x
-        x_new = np.linalg.lstsq(Rl.reshape(-1, 3), local.reshape(-1), rcond=None)[0]
-        step = np.linalg.norm(x_new - x)
+        RB, tB = kabsch(np.einsum("lij,lj->li", Rl, x[k]) + pl, m)
+        local = (m - tB) @ RB - pl  # B^-1 m_l - p_l = R_l x_k
+        x_new = x.copy()
+        for j in range(K):
+            rows = k == j
+            if rows.any():
+                x_new[j] = np.linalg.lstsq(Rl[rows].reshape(-1, 3), local[rows].reshape(-1), rcond=None)[0]
+        step = float(np.linalg.norm(x_new - x, axis=1).max())
         x = x_new
         if step < tol_mm:
             converged = True
             break
-    RB, tB = kabsch(np.einsum("lij,j->li", Rl, x) + pl, m)
+    RB, tB = kabsch(np.einsum("lij,lj->li", Rl, x[k]) + pl, m)
     base = np.eye(4)
     base[:3, :3], base[:3, 3] = RB, tB
     tool = np.eye(4)
-    tool[:3, 3] = x
+    tool[:3, 3] = x[0] if marker is None else 0.0
     if rotations is not None:
         Rm = np.asarray(rotations, dtype=float)
         tool[:3, :3] = nearest_rotation(np.einsum("lji,jk,lkm->im", Rl, RB.T, Rm))  # Σ (R_B R_l)^T R_M
-    predicted = np.einsum("ij,lj->li", RB, np.einsum("lij,j->li", Rl, x) + pl) + tB
+    predicted = np.einsum("ij,lj->li", RB, np.einsum("lij,lj->li", Rl, x[k]) + pl) + tB
     rms = float(np.sqrt(np.mean(np.sum((predicted - m) ** 2, axis=1))))
-    return Registration(base, tool, rms, it, converged, float(step), float(tol_mm), int(max_iter))
+    return Registration(base, tool, rms, it, converged, float(step), float(tol_mm), int(max_iter),
+                        None if marker is None else x)

@@ -23,7 +23,7 @@ def perturbation(delta) -> np.ndarray:
     return P
 
 
-def _frame(value, name):
+def canonical_frame(value, name):
     """Canonical ``(pose7, matrix)`` of a frame: ``(x, y, z mm, qw, qx, qy, qz)`` and its ``(4, 4)``.
 
     ``value`` is ``None`` (identity), a ``(4, 4)`` rigid transform or a
@@ -58,7 +58,8 @@ def _frame(value, name):
     return pose, F
 
 
-def _vector(values, n, name, default):
+def readonly_vector(values, n, name, default):
+    """A read-only float ``(n,)`` copy of ``values`` (``default`` everywhere when None); ValueError on another shape."""
     if values is None:
         arr = np.full(n, default, dtype=float)
     else:
@@ -67,6 +68,15 @@ def _vector(values, n, name, default):
             raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
     arr.flags.writeable = False
     return arr
+
+
+def check_limits(lower, upper) -> None:
+    """ValueError naming the first joint whose limits are NaN or not ``lower < upper``."""
+    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+        raise ValueError("joint limits must not be NaN")
+    bad = np.flatnonzero(np.asarray(lower) >= np.asarray(upper))
+    if bad.size:
+        raise ValueError(f"joint {bad[0] + 1}: lower limit must be below upper limit")
 
 
 class DHRobot:
@@ -125,32 +135,28 @@ class DHRobot:
             raise ValueError(f"a must be a non-empty 1-D array, got shape {a.shape}")
         n = a.size
         setattr_ = object.__setattr__
-        setattr_(self, "a", _vector(a, n, "a", 0.0))
-        setattr_(self, "d", _vector(d, n, "d", 0.0))
-        setattr_(self, "alpha", _vector(alpha, n, "alpha", 0.0))
-        setattr_(self, "theta_offset", _vector(theta_offset, n, "theta_offset", 0.0))
-        setattr_(self, "lower", _vector(lower, n, "lower", -np.inf))
-        setattr_(self, "upper", _vector(upper, n, "upper", np.inf))
+        setattr_(self, "a", readonly_vector(a, n, "a", 0.0))
+        setattr_(self, "d", readonly_vector(d, n, "d", 0.0))
+        setattr_(self, "alpha", readonly_vector(alpha, n, "alpha", 0.0))
+        setattr_(self, "theta_offset", readonly_vector(theta_offset, n, "theta_offset", 0.0))
+        setattr_(self, "lower", readonly_vector(lower, n, "lower", -np.inf))
+        setattr_(self, "upper", readonly_vector(upper, n, "upper", np.inf))
         setattr_(self, "name", str(name))
         for key, value in (("base", base), ("tool", tool)):
-            pose, matrix = _frame(value, key)
+            pose, matrix = canonical_frame(value, key)
             setattr_(self, f"{key}_pose", pose)
             setattr_(self, key, matrix)
         setattr_(self, "tool_point", bool(tool_point))
         setattr_(self, "_casadi", {})
-        beta = _vector(beta, n, "beta", np.nan)
+        beta = readonly_vector(beta, n, "beta", np.nan)
         hayati = ~np.isnan(beta)
         hayati.flags.writeable = False
         setattr_(self, "hayati", hayati)
-        setattr_(self, "beta", _vector(np.where(hayati, beta, 0.0), n, "beta", 0.0))
+        setattr_(self, "beta", readonly_vector(np.where(hayati, beta, 0.0), n, "beta", 0.0))
         for key in ("a", "d", "alpha", "theta_offset", "beta"):
             if not np.all(np.isfinite(getattr(self, key))):
                 raise ValueError(f"{key} must be finite")
-        if np.any(np.isnan(self.lower)) or np.any(np.isnan(self.upper)):
-            raise ValueError("joint limits must not be NaN")
-        bad = np.flatnonzero(self.lower >= self.upper)
-        if bad.size:
-            raise ValueError(f"joint {bad[0] + 1}: lower limit must be below upper limit")
+        check_limits(self.lower, self.upper)
 
     def __setattr__(self, key, value):
         raise AttributeError("DHRobot is immutable; use with_errors() for a modified copy")
@@ -160,6 +166,40 @@ class DHRobot:
     def n(self) -> int:
         """Number of joints."""
         return self.a.size
+
+    @property
+    def joint_units(self) -> tuple:
+        """``"rad"`` for every joint (a D-H robot's joints are revolute)."""
+        return ("rad",) * self.n
+
+    @property
+    def prismatic(self) -> np.ndarray:
+        """``(n,)`` bool: no joint is prismatic."""
+        return np.zeros(self.n, dtype=bool)
+
+    @property
+    def joint_names(self) -> tuple:
+        """``("joint1", ...)``."""
+        return tuple(f"joint{i + 1}" for i in range(self.n))
+
+    #: A D-H robot measures one end point: it has no named markers.
+    marker_names = ()
+
+    @property
+    def n_kinematic(self) -> int:
+        """Number of D-H errors, ``4 n``."""
+        return 4 * self.n
+
+    @property
+    def reach_mm(self) -> float:
+        """An upper bound of the end point's distance from the base origin (mm): ``Σ|a| + Σ|d| + |tool|``."""
+        return float(np.sum(np.abs(self.a)) + np.sum(np.abs(self.d)) + np.linalg.norm(self.tool[:3, 3]))
+
+    def error_is_length(self, frames=False) -> np.ndarray:
+        """Bool per error entry: a length (mm), not an angle (rad)."""
+        from .parameters import is_length
+
+        return is_length(self.n, self.hayati, frames)
 
     @property
     def parameter_table(self) -> np.ndarray:
@@ -244,11 +284,30 @@ class DHRobot:
         Q = np.ascontiguousarray(q.reshape(-1, self.n).T)
         return Q, batch
 
-    def _sweep(self, Q, **keep):
-        base = self.base if self.has_frames else None
-        tool = self.tool if self.has_frames else None
-        return kinematics.sweep(Q, self.a, self.d, self.alpha, self.theta_offset, self.beta, base=base, tool=tool,
-                                **keep)
+    def z_axis_placements(self):
+        """The chain in the z-axis form of :mod:`invcal.model.kinematics`: rotations ``(n + 1, 3, 3)``, translations ``(n + 1, 3)``.
+
+        ``P_0 = I`` and ``P_{i+1} = Tz(d_i) Tx(a_i) Rx(α_i) [Ry(β_i)]``; joint
+        ``i`` turns ``Rz(q_i + theta_offset_i)`` between them (mm, rad).
+        """
+        n = self.n
+        R = np.zeros((n + 1, 3, 3))
+        t = np.zeros((n + 1, 3))
+        R[0] = np.eye(3)
+        ca, sa, cb, sb = np.cos(self.alpha), np.sin(self.alpha), np.cos(self.beta), np.sin(self.beta)
+        # Rx(α) Ry(β) = [[cβ, 0, sβ], [sα sβ, cα, -sα cβ], [-cα sβ, sα, cα cβ]]
+        R[1:, 0, 0], R[1:, 0, 2] = cb, sb
+        R[1:, 1, 0], R[1:, 1, 1], R[1:, 1, 2] = sa * sb, ca, -sa * cb
+        R[1:, 2, 0], R[1:, 2, 1], R[1:, 2, 2] = -ca * sb, sa, ca * cb
+        t[1:, 0], t[1:, 2] = self.a, self.d
+        return R, t
+
+    def _sweep(self, Q, keep_joints=False, keep_links=False, frames=True):
+        base = self.base if self.has_frames and frames else None
+        tool = self.tool if self.has_frames and frames else None
+        R, t = self.z_axis_placements()
+        return kinematics.chain_sweep(Q, R, t, np.zeros(self.n, dtype=bool), self.theta_offset, base=base,
+                                      tool=tool, keep=keep_joints or keep_links)
 
     def within_limits(self, q) -> np.ndarray:
         """``(...)`` bool: every joint value of ``q`` ``(..., n)`` within its limits."""
@@ -336,14 +395,10 @@ class DHRobot:
         Q, batch = self._joints(q)
         N = Q.shape[1]
         out = np.empty((N, self.n + 1, 4, 4))
-        out[:, 0] = np.eye(4)
-        for i in range(self.n):
-            sub = self._replace(
-                a=self.a[: i + 1], d=self.d[: i + 1], alpha=self.alpha[: i + 1],
-                theta_offset=self.theta_offset[: i + 1], lower=None, upper=None,
-                beta=np.where(self.hayati, self.beta, np.nan)[: i + 1], base=None, tool=None,
-            )
-            out[:, i + 1] = sub.fk(Q[: i + 1].T)
+        for part in kinematics.chunks(N):
+            s = self._sweep(Q[:, part], keep_joints=True, frames=False)
+            for i, frame in enumerate(s.joints + [s.flange]):  # frame i (D-H) is joint i+1's, then the flange
+                kinematics.poses(kinematics.ChainSweep(*frame, []), out[part, i])
         return out.reshape(batch + (self.n + 1, 4, 4))
 
     def identification_jacobian(self, q, frames=False) -> np.ndarray:
@@ -368,7 +423,7 @@ class DHRobot:
         m = 4 * self.n
 
         def fill(s, G):
-            kinematics.parameter_jacobian(s, G[..., :m], self.hayati)
+            kinematics.parameter_jacobian(s, G[..., :m], self.hayati, self.beta)
             if frames:
                 kinematics.frame_jacobian(s, G[..., m:], self.base if self.has_frames else None)
 
@@ -441,8 +496,9 @@ class DHRobot:
 
     # -------------------------------------------------------------------- files
     @classmethod
-    def load(cls, path) -> "DHRobot":
-        """Read a robot file (TOML); see :mod:`invcal.model.robotfile`."""
+    def load(cls, path):
+        """Read a robot file (TOML; a D-H file with a prismatic joint, or a placement-form one, gives a
+        :class:`~invcal.model.chain.SerialChain`); see :mod:`invcal.model.robotfile`."""
         from .robotfile import load_robot
 
         return load_robot(path)

@@ -9,6 +9,7 @@ Same convention and parameter layout as the numpy engine
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from .parameters import N_COLUMNS
 
@@ -176,4 +177,94 @@ def geometric_jacobian(q, robot):
     frames, end = chain_frames(q, robot)
     p = end[:3, 3]
     columns = [ca.vertcat(ca.cross(F[:3, 2], p - F[:3, 3]), F[:3, 2]) for F in frames[:-1]]
+    return ca.horzcat(*columns), end
+
+
+def axis_motion(axis, s, prismatic):
+    """Symbolic joint motion (4 x 4): rotation of ``s`` rad about the unit ``axis`` or translation of ``s`` mm along it."""
+    a = [float(v) for v in axis]
+    if prismatic:
+        return ca.vertcat(ca.horzcat(ca.DM.eye(3), ca.DM(a) * s), ca.horzcat(0, 0, 0, 1))
+    K = ca.DM([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    R = ca.DM.eye(3) + ca.sin(s) * K + (1 - ca.cos(s)) * ca.mtimes(K, K)
+    return ca.vertcat(ca.horzcat(R, ca.DM.zeros(3, 1)), ca.horzcat(0, 0, 0, 1))
+
+
+def placement_chain(q, chain, dk=None, frames=False):
+    """Symbolic frames of a :class:`~invcal.model.chain.SerialChain`, with errors ``dk`` (or none).
+
+    Returns ``(joints, end, points)``: each joint's frame before its motion
+    (``B M_0 J_0 ... M_i``, 4 x 4, world, mm; its axis ``axes[i]`` in it, as
+    :meth:`~invcal.model.chain.SerialChain.frames` up to the axis frame), the
+    end frame (as :meth:`~invcal.model.chain.SerialChain.fk`) and the markers'
+    world positions (3 x K; the end point, 3 x 1, without markers). ``dk``:
+    errors in the chain's layout (:mod:`invcal.model.chain`), with ``frames``
+    the base and tool or marker errors too.
+    """
+    n, m = chain.n, chain.n_kinematic
+    T = ca.DM(chain.base)
+    if dk is not None and frames:
+        T = ca.mtimes(T, perturbation(dk[m : m + 6]))
+    joints = []
+    for i in range(n + 1):
+        T = ca.mtimes(T, ca.DM(chain.placements[i]))
+        if dk is not None:
+            A = np.eye(4)
+            A[:3, :3] = chain.error_frames[i]
+            T = ca.mtimes(T, ca.mtimes(ca.mtimes(ca.DM(A), perturbation(dk[7 * i : 7 * i + 6])), ca.DM(A.T)))
+        if i < n:
+            joints.append(T)
+            s = q[i] + float(chain.offsets[i]) + (dk[7 * i + 6] if dk is not None else 0)
+            T = ca.mtimes(T, axis_motion(chain.axes[i], s, bool(chain.prismatic[i])))
+    T = ca.mtimes(T, ca.DM(chain.tool))
+    if chain.marker_names:
+        points = ca.DM(chain.marker_points.T)
+        if dk is not None and frames:
+            points = points + ca.reshape(dk[m + 6 :], 3, len(chain.marker_names))
+        P = ca.mtimes(T[:3, :3], points) + ca.repmat(T[:3, 3], 1, len(chain.marker_names))
+    else:
+        if dk is not None and frames:
+            T = ca.mtimes(T, perturbation(dk[m + 6 : m + 12]))
+        P = T[:3, 3]
+    return joints, T, P
+
+
+def chain_function(chain, name="fk", frames=False):
+    """CasADi ``Function`` ``name(q, dk) -> (T, P)`` of a :class:`~invcal.model.chain.SerialChain`.
+
+    ``dk``: errors in the chain's layout (:mod:`invcal.model.chain`), ``7 n + 6``
+    or with ``frames`` plus the base's six and the tool's six (three per
+    marker on a chain with markers). ``T`` the 4 x 4 end frame as
+    :meth:`~invcal.model.chain.SerialChain.fk`; ``P`` (3 x K) the world
+    positions of the K markers, or (3 x 1) the end point without markers (mm).
+    """
+    q = ca.SX.sym("q", chain.n)
+    dk = ca.SX.sym("dk", chain.n_kinematic + (len(chain.frame_error_names()) if frames else 0))
+    _, T, P = placement_chain(q, chain, dk, frames)
+    return ca.Function(name, [q, dk], [T, P], ["q", "dk"], ["T", "P"])
+
+
+def joint_frames(q, robot):
+    """Symbolic ``(frames, end)`` of either robot kind: per joint the world frame its axis and a point are read
+    in (the D-H frame ``i - 1``, whose z is joint ``i``'s axis; a chain's joint frame, axis ``axes[i]`` in it),
+    and the end frame, at joint values ``q`` without errors."""
+    if hasattr(robot, "placements"):
+        joints, end, _ = placement_chain(q, robot)
+        return joints, end
+    frames, end = chain_frames(q, robot)
+    return frames[:-1], end
+
+
+def joint_jacobian(q, robot):
+    """Symbolic ``(J (6, n), end frame)`` of either robot kind, as its ``fk_jacobian``: revolute columns
+    ``(w × (p - o), w)``, prismatic ones ``(w, 0)``, ``w`` the joint's world axis."""
+    if not hasattr(robot, "placements"):
+        return geometric_jacobian(q, robot)
+    frames, end = joint_frames(q, robot)
+    p = end[:3, 3]
+    columns = []
+    for i, F in enumerate(frames):
+        w = ca.mtimes(F[:3, :3], ca.DM(robot.axes[i]))
+        columns.append(ca.vertcat(w, ca.DM.zeros(3, 1)) if robot.prismatic[i]
+                       else ca.vertcat(ca.cross(w, p - F[:3, 3]), w))
     return ca.horzcat(*columns), end

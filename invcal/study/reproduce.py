@@ -10,11 +10,11 @@ import time
 from pathlib import Path
 
 from ..provenance import run_record, write_json
-from . import cost, fig4, fig5, fig6, fig7_9, table2, table3, table4
+from . import cost, fig4, fig5, fig6, fig7_9, generalisation, table2, table3, table4
 from .report import write_report
 
 STUDIES = (("table2", table2), ("table3", table3), ("table4", table4), ("fig4", fig4), ("fig5", fig5),
-           ("fig6", fig6), ("fig7_9", fig7_9), ("cost", cost))
+           ("fig6", fig6), ("fig7_9", fig7_9), ("cost", cost), ("generalisation", generalisation))
 
 
 def reproduce(out="results", seed=1996, quick=False, stream=None) -> list:
