@@ -545,7 +545,7 @@ def task_tracker_convergence(ctx):
     """Small-workspace tracker identification: the old default (exact Hessian, no prior) against ``invcal
     identify``'s defaults (Gauss-Newton, the default prior, empirical-Bayes noise), per arm of ``TRACKER_ARMS``."""
     from invcal.cli import build_parser
-    from invcal.cli.identify import prior_choice
+    from invcal.cli.identify import identify_options
     from invcal.identify.identification import PoseWeights, identify
 
     # the CLI's own defaults, parsed from a command line without options (nothing is read or run)
@@ -559,9 +559,8 @@ def task_tracker_convergence(ctx):
         M = len(meas.q)
 
         old = {"frames": True, "max_iter": old_max_iter}  # identify()'s own defaults otherwise
-        new = {"weights": PoseWeights(cli.balance), "method": cli.method, "frames": not cli.no_frames,
-               "tool": cli.tool, "prior_sd": prior_choice(cli, model.error_names(True)), "noise_mm": cli.noise_mm,
-               "loss": cli.loss, "loss_scale_mm": cli.loss_scale, "hessian": cli.hessian}  # as _cmd_identify calls it
+        new = {"weights": PoseWeights(cli.balance),
+               **identify_options(cli, model, meas, not cli.no_frames)}  # as _cmd_identify calls it
         pair = []
         for method, options, repeats in ((f"{arm}_exact_no_prior", old, 1),
                                          (f"{arm}_cli_default", new, max(1, ctx.size["repeats"] // 5))):

@@ -2,6 +2,7 @@
 its determinism; and one property of the simulation and identification behind it."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -9,6 +10,8 @@ import pytest
 
 from invcal.measure.chain_simulation import ChainSimulationConfig, SimulatedChain, plate_points
 from invcal.study import generalisation as gen
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SEED = 11
 DETERMINISTIC = (".csv", ".md", ".png")
@@ -25,6 +28,7 @@ def test_the_csv_has_its_columns_units_and_every_variant_and_group(results):
     out, files = results
     assert {p.name for p in files} == {"generalisation.csv", "generalisation_validation.csv",
                                        "generalisation_differences.csv", "generalisation_poses.csv",
+                                       "generalisation_misspecified.csv",
                                        "generalisation.md", "generalisation.json", "generalisation.png"}
     df = pd.read_csv(out / "generalisation.csv")
     assert list(df.columns) == ["seed", "variant", "group", "marker", "position_rms_mm", "model_error_rms_mm",
@@ -133,3 +137,13 @@ def test_full_fit_recovers_the_truth_without_backlash():
     assert r["full", "new"]["position_rms_mm"] < 1.15 * r["truth", "new"]["position_rms_mm"]
     # and it fits the training data no better than the noise allows (sqrt(1 - p / N) = 0.95)
     assert r["full", "training"]["position_rms_mm"] > 0.85 * r["truth", "training"]["position_rms_mm"]
+
+
+def test_identify_defaults_are_the_studys_recommendation():
+    """``invcal identify``'s default prior is what the full study (committed in results/) recommends."""
+    from invcal.cli.identify import DEFAULT_PRIOR_DEG, DEFAULT_PRIOR_MM
+
+    record = json.loads((ROOT / "results" / "generalisation.json").read_text())
+    rec = record["config"]["recommendation"]
+    assert rec["variant"] == "full_prior_estimated"  # every error free, the prior's scale estimated
+    assert (rec["prior_mm"], rec["prior_deg"]) == (DEFAULT_PRIOR_MM, DEFAULT_PRIOR_DEG)

@@ -84,11 +84,19 @@ def test_offsets_and_a_prior_are_options(data):
     rows = list(csv.DictReader(open(out / "parameters.csv")))
     free = {(r["joint"], r["parameter"]) for r in rows if r["free"] == "true"}
     assert all(p in ("dtheta", "doffset") or j.startswith(("base", "marker")) for j, p in free)
+    # offsets alone cannot absorb 1 mm / 0.2° placement errors: far above the noise
+    assert json.loads((out / "summary.json").read_text())["position_rms_mm"] > 5 * NOISE
+    default = json.loads((data / "id" / "summary.json").read_text()) if (data / "id").exists() else None
     out = data / "prior"
+    # a prior taken as given, ten times tighter than the simulated errors: it must hold the fit back
     assert main(["identify", str(URDF), str(data / "train.csv"), "--out", str(out), "--tip-link", "tool0",
-                 "--prior-mm", "1", "--prior-deg", "0.2"]) == 0
+                 "--prior-mm", "0.1", "--prior-deg", "0.02"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["success"] and summary["noise_mm"] == pytest.approx(NOISE, rel=0.3)
+    assert summary["success"] and summary["options"]["prior"]["scale"] == "as given"
+    assert summary["position_rms_mm"] > 2 * np.sqrt(3) * NOISE
+    if default is not None:
+        assert default["options"]["prior"]["scale"] == "estimated"
+        assert default["noise_mm"] == pytest.approx(NOISE, rel=0.3)
     report = (out / "report.md").read_text()
     assert "posterior SD" in report and "prior: Gaussian" in report
 

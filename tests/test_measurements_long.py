@@ -187,3 +187,16 @@ def test_markers_need_position_only_measurements():
         Measurements(meas.q, meas.T, meas.point_id, orientation=False, marker=("m1",))
     with pytest.raises(ValueError, match="joint_units"):
         Measurements(meas.q, meas.T, meas.point_id, joint_units=("rad", "deg", "rad"))
+
+
+def test_what_a_motion_capture_export_looks_like_is_read(tmp_path):
+    """Occluded markers (empty or NaN positions) are skipped and counted; names like ``Hand:BL`` are markers;
+    joint states logged per marker sample may jitter within POSE_JOINT_TOL (each row keeps its own)."""
+    robot = chain()
+    text = mutate(LONG, 2, "x_mm", "")
+    text = mutate(mutate(mutate(text, 2, "y_mm", ""), 2, "z_mm", ""), 4, "x_mm", "NaN")
+    text = mutate(mutate(mutate(text, 4, "y_mm", "nan"), 4, "z_mm", "NaN"), 5, "marker", "Hand:BL")
+    text = mutate(text, 3, "q1_rad", repr(0.1 + 1e-5))  # a reading's jitter within pose s1
+    meas = read_measurements(write(tmp_path, text), robot.with_markers({**MARKERS, "Hand:BL": [0, 0, 0]}))
+    assert meas.occluded == (2, 4) and len(meas) == len(long_form()) - 2
+    assert "Hand:BL" in meas.marker and meas.q[1, 0] == pytest.approx(0.1 + 1e-5, abs=0)

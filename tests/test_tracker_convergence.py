@@ -21,11 +21,12 @@ defaults, taken here from its own parser and ``prior_choice``).
 Tolerances:
 
 * ``<= 50`` IPOPT iterations over all solves (the empirical-Bayes noise
-  iteration runs two solves here): the defaults need 11 and 28; the old path
+  and prior-scale iteration runs a few solves here): the defaults need 11 and 28; the old path
   hundreds to thousands. An iteration count, not a time, so load-free.
-* held-out RMS against the noise-free truth within 2x the unregularised fit's
-  or below 10 µm: the prior must not cost accuracy where the data do speak
-  (the fits reach ~3 µm, below the 7 µm noise; both are far under 10 µm).
+* held-out RMS against the noise-free truth at most 1.25x the unregularised
+  fit's: the prior must not cost accuracy where the data do speak (both reach
+  ~3 µm, below the 7 µm noise; 25 % leaves room for the prior's own small
+  bias, not for a prior that overrides the data).
 * tool point within 2 mm of the truth: the D-H errors of the last link that
   the convention holds at nominal (its d and a, up to 1 mm each here) go into
   the tool point, so ~1 mm is the exact answer; the unregularised minimum
@@ -42,7 +43,7 @@ import pytest
 
 import invcal
 from invcal.cli import build_parser
-from invcal.cli.identify import prior_choice
+from invcal.cli.identify import identify_options
 from invcal.identify.identification import PoseWeights, identify
 from invcal.measure.measurements import Measurements
 from invcal.measure.simulation import random_rotvec
@@ -109,9 +110,7 @@ def _case(nominal, centre_deg, seed, M=150, M_hold=100, half_range_deg=17.5, sig
 def _cli_defaults(model, meas):
     """``invcal identify ROBOT FILE --out DIR``'s call, with the options its parser defaults to."""
     cli = build_parser().parse_args(["identify", "robot.toml", "tracker.csv", "--out", "identified"])
-    return identify(model, meas, PoseWeights(cli.balance), method=cli.method, frames=not cli.no_frames,
-                    tool=cli.tool, prior_sd=prior_choice(cli, model.error_names(True)), noise_mm=cli.noise_mm,
-                    loss=cli.loss, loss_scale_mm=cli.loss_scale, hessian=cli.hessian)
+    return identify(model, meas, PoseWeights(cli.balance), **identify_options(cli, model, meas, not cli.no_frames))
 
 
 def _scores(result, q_hold, p_hold, tool_true):
@@ -136,7 +135,7 @@ def test_cli_defaults_converge_fast_and_keep_the_tool(arm):
     assert res.iterations <= 50, (arm["name"], res.iterations, res.extra.get("rounds"))
     rms, tool = _scores(res, arm["q_hold"], arm["p_hold"], arm["tool_true"])
     rms_ml, _ = _scores(arm["ml"], arm["q_hold"], arm["p_hold"], arm["tool_true"])
-    assert rms <= 2.0 * rms_ml or rms < 0.010, (arm["name"], rms, rms_ml)
+    assert rms <= 1.25 * rms_ml, (arm["name"], rms, rms_ml)  # the prior must not cost accuracy
     assert tool < 2.0, (arm["name"], tool)
 
 

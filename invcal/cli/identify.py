@@ -18,10 +18,13 @@ from .common import (
     robot_from_args,
 )
 
-#: The default prior (SD of every kinematic length and angle error): chosen on validation seeds of the
-#: generalisation study (``invcal/study/generalisation.py``, ``results/generalisation.md``), a 7-joint arm on a
-#: prismatic torso with 37 poses, 4 markers, 0.3 mm noise and backlash, where it was never worse than no prior
-#: and best out of the training range; at a tracker's micrometres it only steadies near-redundant directions.
+#: The default prior's *shape* (SD of every kinematic length and angle error), its scale estimated from the
+#: data with the noise (``identify(..., estimate_prior=True)``): the generalisation study's recommendation
+#: (``invcal/study/generalisation.py``; ``results/generalisation.json`` ``recommendation``, which
+#: ``tests/test_generalisation.py`` holds these to): the shape chosen on validation robots, the estimated scale
+#: chosen over a fixed prior and over none by the least worst-case regret across robots built as the prior
+#: assumes and worse. With a tracker's micrometres it also steadies the near-redundant directions that made
+#: the exact-Hessian solve crawl (benchmark row ``tracker_convergence``).
 DEFAULT_PRIOR_MM = 1.0
 DEFAULT_PRIOR_DEG = 0.2
 #: The files a successful identification writes, in this order (a failed one writes report.md and summary.json).
@@ -45,6 +48,9 @@ def _cmd_identify(args) -> int:
     out = check_output_dir(args.out)  # before any work: a file, or a folder that cannot be written
     robot = robot_from_args(args.robot, args)
     meas = read_measurements(args.measurements, robot)
+    if getattr(meas, "occluded", ()):
+        print(f"invcal: note: skipped {len(meas.occluded)} rows of {args.measurements} with no position (markers "
+              f"not seen), e.g. row {meas.occluded[0]}", file=sys.stderr)
     model = robot if args.no_hayati or not hasattr(robot, "with_hayati") else robot.with_hayati()
     weights = PoseWeights(args.balance)
     frames = not args.no_frames
@@ -54,9 +60,8 @@ def _cmd_identify(args) -> int:
     if getattr(meas, "marker", ()) and not hasattr(robot, "with_markers"):
         raise UsageError(f"{args.measurements}: the rows measure several markers (a marker column); {args.robot} is a "
                          "D-H robot with one measured point: give a placement-form robot file or a URDF")
-    names = _error_names(model, meas, frames)
-    choose = free_choice(args.free, names)
-    prior_sd = prior_choice(args, names)
+    options = identify_options(args, model, meas, frames)
+    prior_sd, estimate_prior = options["prior_sd"], options["estimate_prior"]
     if args.tool == "frame" and not meas.orientation:
         raise UsageError(f"{args.measurements}: position-only (no qw, qx, qy, qz columns): a tool frame's rotation "
                          "cannot be identified from positions; use --tool point")
@@ -69,15 +74,15 @@ def _cmd_identify(args) -> int:
     # bad data (too few measurements, a failed registration, parameters the data cannot determine) raises an
     # InputError before the progress line: one line, exit 2, nothing written; Ctrl-C raises KeyboardInterrupt
     # (exit 130, nothing written)
-    result = identify(model, meas, weights, method=args.method, frames=frames, tool=args.tool,
-                      progress=lambda line: print(line, file=sys.stderr, flush=True), choose=choose,
-                      prior_sd=prior_sd, noise_mm=args.noise_mm, loss=args.loss, loss_scale_mm=args.loss_scale,
-                      hessian=args.hessian)
+    result = identify(model, meas, weights, progress=lambda line: print(line, file=sys.stderr, flush=True),
+                      **options)
     report = report_markdown(result, result.identifiability, args.robot, args.measurements, weights)
     summary = summary_json(result, meas, {
         "free": args.free or ["all"], "prior": None if prior_sd is None else (args.prior or {
             "mm": DEFAULT_PRIOR_MM if args.prior_mm is None else args.prior_mm,
-            "deg": DEFAULT_PRIOR_DEG if args.prior_deg is None else args.prior_deg}),
+            "deg": DEFAULT_PRIOR_DEG if args.prior_deg is None else args.prior_deg,
+            "scale": "estimated" if estimate_prior else "as given",
+            "factor": result.extra.get("prior_factor")}),
         "loss": args.loss, "hessian": args.hessian})
     if not result.success:
         write_json(out / "summary.json", summary)
@@ -118,6 +123,21 @@ def _cmd_identify(args) -> int:
           + (" (report.md says what absorbs them)" if held else "")
           + f"; {summary_numbers(result)}; wrote {', '.join(FILES)} in {out}")
     return 0
+
+
+def identify_options(args, model, meas, frames) -> dict:
+    """The keyword arguments (besides the weights) ``invcal identify`` passes to
+    :func:`invcal.identify.identification.identify` for parsed ``args``: the one place its defaults live.
+
+    The default prior (no ``--prior*`` option) is a shape whose scale the data
+    set (``estimate_prior``); a prior the user gives is taken as given.
+    """
+    names = _error_names(model, meas, frames)
+    prior_sd = prior_choice(args, names)
+    estimate = prior_sd is not None and args.prior is None and args.prior_mm is None and args.prior_deg is None
+    return {"method": args.method, "frames": frames, "tool": args.tool, "choose": free_choice(args.free, names),
+            "prior_sd": prior_sd, "noise_mm": args.noise_mm, "loss": args.loss, "loss_scale_mm": args.loss_scale,
+            "hessian": args.hessian, "estimate_prior": estimate}
 
 
 def _error_names(model, meas, frames):
@@ -263,10 +283,12 @@ def register(sub) -> None:
                        "'*.dtheta_rad'); the base and tool (markers) always come with them, and the convention "
                        "holds the redundant ones at nominal")
     ident.add_argument("--prior-mm", type=real_number(positive=True), default=None, metavar="S",
-                       help=f"Gaussian prior SD (mm) on every kinematic length error: the maximum a posteriori "
-                       f"estimate, the base, tool and markers without (default {DEFAULT_PRIOR_MM:g})")
+                       help=f"Gaussian prior SD (mm) on every kinematic length error, taken as given: the maximum "
+                       f"a posteriori estimate, the base, tool and markers without (default: a prior of shape "
+                       f"{DEFAULT_PRIOR_MM:g} mm / {DEFAULT_PRIOR_DEG:g} deg whose scale is estimated from the data)")
     ident.add_argument("--prior-deg", type=real_number(positive=True), default=None, metavar="S",
-                       help=f"Gaussian prior SD (deg) on every kinematic angle error (default {DEFAULT_PRIOR_DEG:g})")
+                       help="Gaussian prior SD (deg) on every kinematic angle error, taken as given (default: see "
+                       "--prior-mm)")
     ident.add_argument("--no-prior", action="store_true",
                        help="least squares without a prior (the maximum likelihood estimate)")
     ident.add_argument("--prior", default=None, metavar="FILE",

@@ -230,6 +230,9 @@ def residuals_of(robot, meas, position_only=None) -> np.ndarray:
     return e
 
 
+#: The Gauss-Newton Hessian of a robust row keeps at least this fraction of ``ρ'`` as curvature along the
+#: row's residual: the loss's own negative curvature (Cauchy) is added only down to ``(1 - this) ρ' JᵀJ`` there.
+ROBUST_CURVATURE_KEEP = 0.5
 #: Robust losses of a row's squared weighted residual ``s`` (mm²), scale ``c`` (mm): ``ρ(s)`` is ``s`` (l2),
 #: ``s`` up to ``c²`` and ``2 c √s - c²`` beyond (huber), ``c² log(1 + s / c²)`` (cauchy).
 LOSSES = ("l2", "huber", "cauchy")
@@ -283,9 +286,11 @@ class _Problem:
         else:
             r = ca.DM(np.sqrt(w)) * symbolic.pose_error(Ts, Tm)
         ss = ca.SX.sym("s")
-        rho = ca.Function("rho", [ss], [_rho(ss, loss, loss_scale_mm), ca.gradient(_rho(ss, loss, loss_scale_mm), ss)])
+        rho_expr = _rho(ss, loss, loss_scale_mm)
+        d_rho = ca.gradient(rho_expr, ss)
+        rho = ca.Function("rho", [ss], [rho_expr, d_rho, ca.gradient(d_rho, ss)])
         sq = ca.dot(r, r)
-        rho_s, rho_prime = rho(sq)
+        rho_s, rho_prime, rho_second = rho(sq)
         inputs = [qs, Ts, dks, sel]
         cost = ca.Function("cost", inputs, [0.5 * rho_s])
         x = ca.MX.sym("x", int(free.sum()))
@@ -313,7 +318,13 @@ class _Problem:
         self.hess_lag = None
         if hessian == "gauss-newton":
             Jr = ca.jacobian(r, dks)
-            gn = ca.Function("gn_row", inputs, [rho_prime * ca.mtimes(Jr.T, Jr)])
+            # the robust loss's own curvature along the residual, 2 ρ'' (Jᵀr)(Jᵀr)ᵀ, is added but never below
+            # -(1 - ROBUST_CURVATURE_KEEP) ρ'/s, so the row keeps that share of its curvature along r (|rᵀ J v|²
+            # <= s |J v|²) and its Hessian stays positive definite there: without the term a Cauchy loss crawls
+            # to "acceptable level"; with all of it an outlier's row loses its curvature and the steps run away
+            g = ca.mtimes(Jr.T, r)
+            along = ca.fmax(2.0 * rho_second, -(1.0 - ROBUST_CURVATURE_KEEP) * rho_prime / ca.fmax(sq, 1e-300))
+            gn = ca.Function("gn_row", inputs, [rho_prime * ca.mtimes(Jr.T, Jr) + along * ca.mtimes(g, g.T)])
             H = gn.map("gn_rows", "serial", M, [2], [0])(*data) / M + ca.diag(ca.DM(prior_diag))
             Hx = ca.mtimes(ca.mtimes(ca.DM(select).T, H), ca.DM(select))
             p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
@@ -496,7 +507,7 @@ def _warnings(result, start_tool, given_tool):
 def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=None, method="ipopt",
              tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True,
              progress=None, choose=None, prior_sd=None, noise_mm=None, loss="l2", loss_scale_mm=None,
-             hessian="exact") -> IdentificationResult:
+             hessian="exact", estimate_prior=False) -> IdentificationResult:
     """Identify the D-H errors of ``model`` (and with ``frames`` its base and tool) from measurements.
 
     Parameters
@@ -559,6 +570,12 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         :data:`LOSS_SCALE_FACTOR` times the robust (median) residual.
     hessian : {"exact", "gauss-newton"}
         IPOPT's second derivatives (:data:`HESSIANS`).
+    estimate_prior : bool
+        Take ``prior_sd`` as the prior's *shape* only and estimate a common
+        factor on it from the data (the evidence fixed point of
+        :func:`_evidence`, with the noise), so that a prior of the wrong size
+        neither overrides nor under-steadies the data; ``False``: the SDs as
+        given.
 
     Returns
     -------
@@ -693,72 +710,84 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     if progress is not None:
         what = ("kinematic errors, base and markers" if marker is not None else
                 "kinematic errors, base and tool" if frames else "kinematic errors")
-        extras = "".join([", with a prior" if prior_sd is not None else "",
-                          f", {loss} loss" if loss != "l2" else ""])
-        progress(f"identifying {what} ({int(free.sum())} parameters, {len(extra['dropped'])} held at nominal{extras}) "
-                 f"from {M} {'poses' if measured_orientation else 'positions (position-only)'} ({method}) ...")
+        extras = "".join([(", with a prior" + (" (its scale estimated)" if estimate_prior else ""))
+                          if prior_sd is not None else "", f", {loss} loss" if loss != "l2" else ""])
+        progress(f"identifying {what} ({int(free.sum())} parameters, {len(extra['dropped'])} held at nominal{extras})"
+                 f" from {M} {'poses' if measured_orientation else 'positions (position-only)'} ({method}) ...")
     model = start
     settings = {"method": method, "tol": tol, "max_iter": max_iter, "hessian": hessian}
     x0 = np.zeros(int(free.sum()))
     seconds = 0.0
     iterations = 0
 
-    def solve(noise, scale, x_start):
-        problem = _Problem(start, q, T, w, free, frames, position_only, marker, prior_sd, noise, loss if scale else "l2",
+    def solve(noise, scale, x_start, sd):
+        problem = _Problem(start, q, T, w, free, frames, position_only, marker, sd, noise, loss if scale else "l2",
                            scale, hessian)
         out = _solve(problem, x_start, **settings)
         return problem, out
 
     scale = loss_scale_mm
     rounds = []
-    if loss != "l2" and scale is None:  # the scale from an l2 fit's robust residual
-        problem, out = solve(noise_mm or 1.0, None, x0)
+    robust = loss != "l2"
+    if robust and scale is None:  # the first scale from a least-squares fit (no prior: nothing to weigh yet)
+        problem, out = solve(None, None, x0, None)
         seconds += out["seconds"]
         iterations += out["iterations"]
         e = residuals_of(start.with_errors(problem.delta(out["x"])), meas, position_only)
-        scale = LOSS_SCALE_FACTOR * float(np.median(np.linalg.norm(np.nan_to_num(e[:, :3]), axis=1)))
-        scale = max(scale, 1e-6)
-        rounds.append({"what": "l2 fit for the loss scale", "status": out["status"], "iterations": out["iterations"]})
-        x0 = np.asarray(out["x"], dtype=float).ravel()
-    noise = noise_mm
-    if prior_sd is not None and noise is None:
+        scale = max(LOSS_SCALE_FACTOR * float(np.median(_row_norms(e, w))), 1e-6)
+        rounds.append({"what": "least squares for the loss scale", "status": out["status"],
+                       "iterations": out["iterations"], "next_scale_mm": scale})
+        if out["success"]:
+            x0 = np.asarray(out["x"], dtype=float).ravel()
+    adapt_noise = prior_sd is not None and noise_mm is None
+    adapt_prior = prior_sd is not None and estimate_prior
+    adapt_scale = robust and loss_scale_mm is None
+    noise, tau = noise_mm, 1.0
+    if adapt_noise:
         # from below: a prior this weak only steadies what the data leave undetermined, so the first fit is
         # (nearly) the unregularised one and its residuals estimate the noise well; the fixed point follows in
         # one or two more solves (from above, a strong prior would leave large residuals that keep it strong)
         noise = NOISE_START_FRACTION * _coordinate_rms(residuals_of(start, meas, position_only), w)
-    for k in range(NOISE_ITERATIONS if (prior_sd is not None and noise_mm is None) else 1):
-        problem, out = solve(noise if noise is not None else 1.0, scale, x0)
+    settled = True
+    for k in range(ADAPT_ROUNDS):
+        sd = None if prior_sd is None else prior_sd * tau
+        problem, out = solve(noise if noise is not None else 1.0, scale, x0, sd)
         seconds += out["seconds"]
         iterations += out["iterations"]
         x0 = np.asarray(out["x"], dtype=float).ravel()
-        if prior_sd is None or noise_mm is not None:
+        if not (adapt_noise or adapt_prior or adapt_scale) or not out["success"]:
             break
-        estimate = _noise_estimate(start, problem, x0, meas, q, w, frames, marker, position_only)
-        rounds.append({"what": "MAP with the noise estimate", "noise_mm": noise, "status": out["status"],
-                       "iterations": out["iterations"], "next_noise_mm": estimate})
-        converged = abs(estimate - noise) <= NOISE_RTOL * noise
-        noise = estimate  # reported (and the posterior's) even when this solve failed: never the tiny start
-        if converged or not out["success"]:
+        robot = start.with_errors(problem.delta(x0))
+        e = residuals_of(robot, meas, position_only)
+        weights = _row_weights(e, w, loss, scale)
+        new_scale, new_noise, new_tau = scale, noise, tau
+        if adapt_scale:
+            narrower = max(LOSS_SCALE_FACTOR * float(np.median(_row_norms(e, w))), 1e-6)
+            new_scale = narrower if narrower < 0.5 * scale else scale
+        if adapt_noise or adapt_prior:
+            est_noise, est_tau = _evidence(robot, problem.delta(x0), e, weights, q, w, frames, marker, free,
+                                           prior_sd, noise, tau)
+            new_noise = est_noise if adapt_noise else noise
+            new_tau = est_tau if adapt_prior else tau
+        changed = (new_scale != scale or (adapt_noise and abs(new_noise - noise) > ADAPT_RTOL * noise)
+                   or (adapt_prior and abs(new_tau - tau) > ADAPT_RTOL * tau))
+        rounds.append({"what": "fit", "status": out["status"], "iterations": out["iterations"],
+                       "loss_scale_mm": scale, "noise_mm": noise, "prior_factor": tau,
+                       "next": {"loss_scale_mm": new_scale, "noise_mm": new_noise, "prior_factor": new_tau}})
+        if not changed:
             break
-    while loss != "l2" and loss_scale_mm is None and out["success"] and len(rounds) < LOSS_SCALE_ROUNDS:
-        # the l2 fit's residuals carry the outliers' pull, so its scale is too wide; re-estimate it from the
-        # robust fit's residuals, refitting while it shrinks by more than half
-        e = residuals_of(start.with_errors(problem.delta(out["x"])), meas, position_only)
-        narrower = max(LOSS_SCALE_FACTOR * float(np.median(np.linalg.norm(np.nan_to_num(e[:, :3]), axis=1))), 1e-6)
-        if narrower >= 0.5 * scale:
+        if k == ADAPT_ROUNDS - 1:
+            settled = False  # the values the last solve used are reported; the next ones differ still
             break
-        rounds.append({"what": f"{loss} fit at scale {scale:.4g} mm", "status": out["status"],
-                       "iterations": out["iterations"], "next_scale_mm": narrower})
-        scale = narrower
-        problem, out = solve(noise if noise is not None else 1.0, scale, x0)
-        seconds += out["seconds"]
-        iterations += out["iterations"]
-        x0 = np.asarray(out["x"], dtype=float).ravel()
+        scale, noise, tau = new_scale, new_noise, new_tau
     extra["rounds"] = rounds
-    if loss != "l2":
+    extra["adaptation_settled"] = settled
+    if robust:
         extra["loss_scale_mm"] = scale
+    used_sd = None if prior_sd is None else prior_sd * tau
     if prior_sd is not None:
-        extra["prior_sd"] = prior_sd
+        extra["prior_sd"] = used_sd
+        extra["prior_factor"] = tau
         extra["noise_mm"] = noise
     extra.update(out["extra"])
     result = _result(method, model, meas, w, free, problem.delta(out["x"]), out["success"], out["status"],
@@ -766,24 +795,86 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     # the data must determine the free set at the solution, prior or not: a prior steadies what they determine
     # poorly, it never stands in for measurements that cannot tell parameters apart
     result = _checked(result, q, w, frames, marker)
-    result.extra["posterior"] = posterior(result, q, w, frames, marker, prior_sd, noise)
-    if loss != "l2":
-        norms = np.linalg.norm(np.nan_to_num(result.residuals[:, :3]), axis=1)
-        result.extra["outliers"] = [int(i) for i in np.flatnonzero(norms > OUTLIER_FACTOR * scale)]
+    row_weights = _row_weights(result.residuals, w, loss, scale)
+    result.extra["posterior"] = posterior(result, q, w, frames, marker, used_sd, noise, row_weights)
+    if robust:
+        result.extra["outliers"] = [int(i) for i in np.flatnonzero(_row_norms(result.residuals, w)
+                                                                   > OUTLIER_FACTOR * scale)]
     result.extra["warnings"] = _warnings(result, start.tool[:3, 3].copy(), given_tool) if result.success else []
+    if not settled and result.success:
+        result.extra["warnings"].append(f"the noise, prior or loss scale estimates still moved after "
+                                        f"{ADAPT_ROUNDS} solves; the last solve's values are reported")
     return result
+
+
+def _row_norms(e, w):
+    """``(M,)`` ``sqrt(e^T Q e)`` per row (mm): the weighted residual the loss sees (unmeasured parts 0)."""
+    used = w > 0
+    return np.sqrt(np.sum(w[used] * np.nan_to_num(e[:, used]) ** 2, axis=1))
+
+
+def _row_weights(e, w, loss, scale):
+    """``(M,)`` 1 for each row the noise estimate and the posterior count, 0 for an outlier (robust loss only).
+
+    An outlier (weighted residual above :data:`OUTLIER_FACTOR` loss scales)
+    tells nothing about the noise: left in, even at the loss's reduced
+    weight, 5 % of 5 mm blunders would make 10 µm of noise look like 60.
+    """
+    if loss == "l2" or scale is None:
+        return np.ones(e.shape[0])
+    return (_row_norms(e, w) <= OUTLIER_FACTOR * float(scale)).astype(float)
+
+
+def _evidence(robot, delta, e, weights, q, w, frames, marker, free, prior_sd, noise, tau):
+    """The noise and the prior's scale factor that the data support (MacKay's evidence fixed point).
+
+    With ``J`` the weighted identification Jacobian of the free errors (the
+    outlying rows of a robust fit left out, :func:`_row_weights`), ``Λ0 = diag(1 / s_j²)`` the prior's shape
+    (``s_j`` = ``prior_sd``; 0 where none) and the current ``σ``, ``τ``::
+
+        H = Jᵀ J + σ² Λ0 / τ²,   p_eff = tr(H⁻¹ Jᵀ J),   γ = k - tr(σ² Λ0 / τ² H⁻¹)
+        σ² ← RSS / (N - p_eff),   τ² ← Σ_j (δ_j / s_j)² / γ
+
+    ``N`` the (weighted) count of measured coordinates, ``k`` of free
+    errors with a prior, ``γ`` how many of them the data determine; ``τ``
+    stays within :data:`PRIOR_FACTOR_RANGE`.
+    """
+    used = w > 0
+    root = np.sqrt(weights)
+    r = (np.nan_to_num(e[:, used]) * np.sqrt(w[used])) * root[:, None]
+    A = _weighted_jacobian(robot, q, w, frames, marker, free) * np.repeat(root, int(used.sum()))[:, None]
+    JtJ = A.T @ A
+    lam0 = np.zeros(int(free.sum()))
+    if prior_sd is not None:
+        sd = np.asarray(prior_sd, dtype=float)[free]
+        lam0 = np.where(np.isfinite(sd), 1.0 / sd**2, 0.0)
+    H = JtJ + np.diag(noise**2 * lam0 / tau**2)
+    Hinv = np.linalg.pinv(H)
+    p_eff = float(np.trace(Hinv @ JtJ))
+    N = float(np.sum(weights)) * int(used.sum())
+    new_noise = float(np.sqrt(np.sum(r**2) / max(N - p_eff, 1.0)))
+    new_tau = tau
+    prior = lam0 > 0
+    if prior.any():
+        gamma = float(prior.sum() - noise**2 / tau**2 * np.sum(lam0[prior] * np.diag(Hinv)[prior]))
+        if gamma > 0.5:
+            values = np.asarray(delta, dtype=float)[free]
+            new_tau = float(np.sqrt(np.sum(values[prior] ** 2 * lam0[prior]) / gamma))
+            new_tau = float(np.clip(new_tau, *PRIOR_FACTOR_RANGE))
+    return new_noise, new_tau
 
 
 #: The robust loss's default scale: this many times the median residual (mm) of an l2 fit; for Gaussian
 #: noise the median 3-D residual is 1.54 σ, so the scale sits near 3 σ and inliers keep a weight near 1.
 LOSS_SCALE_FACTOR = 2.0
-#: At most this many fits in all to settle the default scale (the l2 fit, then robust fits while it shrinks).
-LOSS_SCALE_ROUNDS = 4
 #: A row is listed as outlying when its residual after a robust fit exceeds this many loss scales.
 OUTLIER_FACTOR = 2.0
-#: Empirical-Bayes noise estimate: at most this many MAP solves, stopping at this relative change.
-NOISE_ITERATIONS = 4
-NOISE_RTOL = 0.05
+#: The estimates a fit adapts (the noise, the prior's scale, the robust loss's scale): at most this many
+#: solves, stopping when none moves by more than this fraction (the scale: when it no longer halves).
+ADAPT_ROUNDS = 6
+ADAPT_RTOL = 0.05
+#: The prior's estimated scale factor stays within this range of the given shape (0.1x to 100x its SDs).
+PRIOR_FACTOR_RANGE = (0.1, 100.0)
 #: The first MAP solve weighs the prior with this fraction of the start's residual RMS as the noise.
 NOISE_START_FRACTION = 1e-3
 
@@ -802,38 +893,25 @@ def _weighted_jacobian(robot, q, w, frames, marker, free):
     return A[rows][:, free]
 
 
-def _noise_estimate(start, problem, x, meas, q, w, frames, marker, position_only):
-    """``sqrt(RSS / (N - p_eff))``: the noise per coordinate the fit leaves, ``p_eff`` the hat matrix's trace."""
-    robot = start.with_errors(problem.delta(x))
-    e = residuals_of(robot, meas, position_only)
-    used = w > 0
-    r = np.nan_to_num(e[:, used]) * np.sqrt(w[used])
-    A = _weighted_jacobian(robot, q, w, frames, marker, problem.free)
-    JtJ = A.T @ A
-    prior = (problem.prior_weight[problem.free] if problem.prior_weight is not None else 0.0) * q.shape[0]
-    # prior_weight = σ² / (M σ_j²), so M prior_weight = σ² Λ: the Hessian of 2 M f is Jᵀ J + σ² Λ
-    H = JtJ + np.diag(np.atleast_1d(prior) * np.ones(JtJ.shape[0]))
-    p_eff = float(np.trace(np.linalg.solve(H, JtJ)))
-    return float(np.sqrt(np.sum(r**2) / max(r.size - p_eff, 1.0)))
-
-
-def posterior(result, q, w, frames, marker, prior_sd, noise_mm) -> dict:
+def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None) -> dict:
     """Standard deviations and strong correlations of the free errors (posterior covariance, Gauss-Newton).
 
     ``C = σ² (Jᵀ J + σ² Λ)⁻¹`` at the identified model, ``J`` the weighted
-    identification Jacobian of the free errors, ``Λ`` the prior precision
-    (``1/σ_j²``; zero without a prior), ``σ`` the noise (the given or
-    estimated one; without a prior the residual RMS per coordinate over the
-    degrees of freedom left).
+    identification Jacobian of the free errors (the outlying rows of a
+    robust fit left out: ``row_weights`` 0), ``Λ`` the prior precision (``1/σ_j²``; zero without a prior), ``σ``
+    the noise (the given or estimated one; without a prior the weighted
+    residual RMS per coordinate over the degrees of freedom left).
     """
     free = result.free
     names = [nm for nm, f in zip(result.model.error_names(frames), free) if f]
-    A = _weighted_jacobian(result.robot, q, w, frames, marker, free)
-    JtJ = A.T @ A
     used = w > 0
-    r = np.nan_to_num(result.residuals[:, used]) * np.sqrt(w[used])
+    root = np.sqrt(np.ones(len(result.residuals)) if row_weights is None else np.asarray(row_weights, float))
+    A = _weighted_jacobian(result.robot, q, w, frames, marker, free) * np.repeat(root, int(used.sum()))[:, None]
+    JtJ = A.T @ A
+    r = np.nan_to_num(result.residuals[:, used]) * np.sqrt(w[used]) * root[:, None]
     if noise_mm is None:
-        noise_mm = float(np.sqrt(np.sum(r**2) / max(r.size - len(names), 1)))
+        count = float(np.sum(root**2)) * int(used.sum())
+        noise_mm = float(np.sqrt(np.sum(r**2) / max(count - len(names), 1.0)))
     lam = np.zeros(len(names))
     if prior_sd is not None:
         sd = np.asarray(prior_sd, dtype=float)[free]

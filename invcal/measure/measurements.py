@@ -22,7 +22,10 @@ Columns are found by header name, in any order:
 capture): the optional columns
 
 * ``pose_id``: one stop of the robot. Rows sharing a ``pose_id`` must have
-  identical joint values, and a (``pose_id``, ``marker``) pair appears once;
+  the same joint values (to :data:`POSE_JOINT_TOL_RAD` / ``_MM``: each row
+  keeps its own), and a (``pose_id``, ``marker``) pair appears once; a
+  marker row whose ``x_mm, y_mm, z_mm`` are all empty or NaN is a marker not
+  seen (occluded) and is skipped (:attr:`PoseTable.occluded` counts them);
   without a ``point_id`` column, ``point_id`` is the ``pose_id``
   (:attr:`Measurements.pose_id` is the file's ``pose_id``, or ``point_id``
   when the file has no ``pose_id`` column);
@@ -67,6 +70,10 @@ QUATERNION_NORM_TOL = 1e-6
 #: column, unit or robot file.
 MEASURED_LIMIT_SLACK_RAD = np.radians(1.0)
 MEASURED_LIMIT_SLACK_MM = 2.0
+#: Rows of one pose may differ in a joint by this much (rad, mm): joint states logged once per marker sample
+#: jitter by the encoders' last digits; each row keeps its own values. More is a wrong pose_id.
+POSE_JOINT_TOL_RAD = 1e-3
+POSE_JOINT_TOL_MM = 0.1
 #: No measured position is this far from the instrument (mm): a larger value is a typing error or a wrong unit.
 PLAUSIBLE_MM = 1e7
 POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")
@@ -108,6 +115,8 @@ class Measurements:
         ``"rad"`` or ``"mm"`` per joint (the robot's ``joint_units``), the
         unit of ``q``'s columns and of the written ``qK_rad`` / ``qK_mm``
         headers. Given as ``()`` every joint is ``"rad"``.
+    occluded : tuple of int
+        The file's data rows (1-based) skipped as markers not seen.
     """
 
     q: np.ndarray
@@ -118,6 +127,7 @@ class Measurements:
     marker: tuple = ()
     pose_id: tuple = ()
     joint_units: tuple = ()
+    occluded: tuple = ()
 
     def __post_init__(self):
         q, T = np.asarray(self.q, float), np.asarray(self.T, float)
@@ -241,6 +251,7 @@ class PoseTable:
     orientation: bool = True
     marker: tuple = ()
     pose_id: tuple = ()
+    occluded: tuple = ()
 
 
 #: Field separators a measurement file may use (the header decides which); the decimal point is always ".".
@@ -364,13 +375,16 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
     numeric = joint_cols + list(POSITION_COLUMNS) + (list(QUATERNION_COLUMNS) if has_quat else [])
     k = len(joint_cols)
 
-    values, ids, rownums, seen = [], [], [], {}
+    values, ids, rownums, seen, occluded = [], [], [], {}, []
     markers, poses, first_of_pose, pairs = [], [], {}, {}
     for r, fields in enumerate(reader, start=1):
         if not fields or all(not f.strip() for f in fields):
             continue
         if len(fields) != len(header):
             _fail(path, r, None, f"has {len(fields)} fields, the header has {len(header)}")
+        if has_marker and all(fields[index[c]].strip().lower() in ("", "nan") for c in POSITION_COLUMNS):
+            occluded.append(r)  # a marker the cameras did not see at this pose: nothing measured, not an error
+            continue
         row = [_parse_float(fields[index[c]].strip(), path, r, c) for c in numeric]
         values.append(row)
         key = tuple(f.strip() for f in fields)
@@ -389,11 +403,13 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
                 _fail(path, r, "pose_id", "empty; in a file with a pose_id column every row names its pose")
             if pose in first_of_pose:
                 r0, row0 = first_of_pose[pose]
-                differ = next((j for j in range(k) if row[j] != row0[j]), None)
+                tol = [POSE_JOINT_TOL_MM if c.endswith("_mm") else POSE_JOINT_TOL_RAD * (180 / math.pi
+                       if c.endswith("_deg") else 1.0) for c in joint_cols]
+                differ = next((j for j in range(k) if abs(row[j] - row0[j]) > tol[j]), None)
                 if differ is not None:
                     _fail(path, r, joint_cols[differ], f"pose_id {pose!r}: joint value {row[differ]!r} differs from "
-                          f"{row0[differ]!r} in row {r0} of the same pose (the rows of one pose share their joint "
-                          "values)")
+                          f"{row0[differ]!r} in row {r0} of the same pose by more than a reading's jitter (the rows "
+                          "of one pose share their joint values; is the pose_id right?)")
             else:
                 first_of_pose[pose] = (r, row)
             if (pose, marker) in pairs:
@@ -479,7 +495,8 @@ def read_pose_table(path, robot, joints="required", kind="measurement", orientat
     T[:, :3, :3] = matrix_from_quaternion(quat) if has_quat else np.nan
     T[:, :3, 3] = pos
     T[:, 3, 3] = 1.0
-    return PoseTable(q, T, tuple(ids), tuple(rownums), str(path), has_quat, tuple(markers), tuple(poses))
+    return PoseTable(q, T, tuple(ids), tuple(rownums), str(path), has_quat, tuple(markers), tuple(poses),
+                     tuple(occluded))
 
 
 def _outside(value, robot, j) -> str:
@@ -501,7 +518,7 @@ def read_measurements(path, robot) -> Measurements:
     """
     table = read_pose_table(path, robot, joints="required", kind="measurement", orientation="optional")
     return Measurements(table.q, table.T, table.point_id, table.path, table.orientation, table.marker,
-                        table.pose_id, tuple(robot.joint_units))
+                        table.pose_id, tuple(robot.joint_units), table.occluded)
 
 
 def _fmt(x) -> str:

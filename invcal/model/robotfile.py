@@ -111,7 +111,8 @@ _PLACEMENT_JOINT_KEYS = _FLANGE_KEYS | {"type", "axis"} | {
 _MARKER_KEYS = ("x_mm", "y_mm", "z_mm")
 CONVENTIONS = ("dh", "placement")
 #: A marker name: letters, digits, ``_`` and ``-`` (a TOML bare key; also the measurement files' ``marker``).
-MARKER_NAME = re.compile(r"[A-Za-z0-9_-]+")
+#: A marker's name: letters, digits and ``_ - . :`` (motion-capture exports name markers ``Hand:BL``).
+MARKER_NAME = re.compile(r"[A-Za-z0-9_.:-]+")
 #: Largest deviation of a file's ``rotation`` from an orthonormal matrix (that of :class:`SerialChain`).
 ROTATION_TOL = 1e-9
 
@@ -541,7 +542,8 @@ def chain_to_toml(chain: SerialChain) -> str:
     lines += _placement_lines(chain.placements[chain.n])
     lines += _frame_lines(chain)
     for m, point in zip(chain.marker_names, chain.marker_points):
-        lines += ["", f"[markers.{m}]  # mm, tool coordinates"]
+        key = m if re.fullmatch(r"[A-Za-z0-9_-]+", m) else json.dumps(m)  # TOML bare key, or quoted
+        lines += ["", f"[markers.{key}]  # mm, tool coordinates"]
         lines += [f"{k} = {_float(v)}" for k, v in zip(_MARKER_KEYS, point)]
     return "\n".join(lines) + "\n"
 

@@ -34,6 +34,10 @@ model is not told them):
   (seeds ``seed + 1000 + k``, their own robots and postures), never on the
   reported ones: the one with the lowest mean held-out RMS there over
   ``new`` and ``out_of_range`` postures (:func:`validation_scores`);
+* ``full_prior_estimated``: ``full_prior``'s SDs as the prior's *shape*,
+  its scale estimated from the training data with the noise (the evidence
+  fixed point of ``identify(..., estimate_prior=True)``): what ``invcal
+  identify`` does by default;
 * ``full_1marker``: ``full`` from the first marker ``m1`` only (4 times fewer
   rows; compare with ``full`` on ``m1``);
 * ``truth``: not a fit, the simulated true robot (noise and backlash are
@@ -76,7 +80,9 @@ from .plotting import figure, save
 URDF = "mobile_manipulator.urdf"
 TIP_LINK = "arm_7_link"
 #: Fits in order of how much they free (the order of preference between equals).
-FITS = ("registration", "offsets", "full", "full_prior")
+FITS = ("registration", "offsets", "full", "full_prior", "full_prior_estimated")
+#: The fits that free the same (every) kinematic error and differ only in the prior.
+FULL_FAMILY = ("full", "full_prior", "full_prior_estimated")
 VARIANTS = FITS + ("full_1marker", "truth")
 GROUPS = ("training", "repeated", "new", "out_of_range")
 HELD_OUT = GROUPS[1:]
@@ -84,6 +90,8 @@ HELD_OUT = GROUPS[1:]
 STREAM_ROBOT, STREAM_POSTURES, STREAM_VISITS = 0, 1, 2
 #: Validation replicates are seeds ``seed + VALIDATION_OFFSET + k``; the reported ones ``seed + k``.
 VALIDATION_OFFSET = 1000
+#: The robustness replicates (true errors larger than the prior: ``misspecified_errors``) are ``seed + 2000 + k``.
+MISSPECIFIED_OFFSET = 2000
 #: A fit that frees more is recommended over a simpler one only if the simpler one may be worse by more than
 #: this fraction of the better one's mean held-out RMS: the simpler one is kept when the upper 95 % bound of
 #: (simpler - better), paired over the seeds, stays below it on both ``new`` and ``out_of_range`` postures.
@@ -103,14 +111,20 @@ class GeneralisationConfig:
     #: Candidate priors ``(S_mm, S_deg)`` for ``full_prior``.
     priors: tuple = ((0.5, 0.1), (1.0, 0.2), (2.0, 0.5))
     simulation: ChainSimulationConfig = field(default_factory=ChainSimulationConfig)
+    #: The robustness check: the true errors' SDs ``(mm, deg)`` of a robot built worse than the prior assumes
+    #: (a user's URDF may be off by more than the simulated robots), and how many replicates of it.
+    misspecified_errors: tuple = (3.0, 1.0)
+    n_misspecified_seeds: int = 5
 
     @classmethod
     def quick(cls) -> GeneralisationConfig:
-        return cls(n_seeds=2, n_validation_seeds=1, n_heldout=12, priors=((0.5, 0.1), (2.0, 0.5)))
+        return cls(n_seeds=2, n_validation_seeds=1, n_heldout=12, priors=((0.5, 0.1), (2.0, 0.5)),
+                   n_misspecified_seeds=1)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["priors"] = [list(p) for p in self.priors]
+        d["misspecified_errors"] = list(self.misspecified_errors)
         d["simulation"] = self.simulation.to_dict()
         return d
 
@@ -198,8 +212,9 @@ def fit(nominal, meas, variant, prior=None):
     """Identify one variant from ``meas``; ``(result or None, status, seconds, message)``."""
     markers = meas.marker_names
     kwargs = {"choose": free_choice(nominal, markers, variant)}
-    if variant == "full_prior":
+    if variant in ("full_prior", "full_prior_estimated"):
         kwargs["prior_sd"] = prior_sd(nominal, markers, *prior)
+        kwargs["estimate_prior"] = variant == "full_prior_estimated"
     t0 = time.perf_counter()
     try:
         res = identify(nominal, meas, frames=True, hessian=HESSIAN, **kwargs)
@@ -332,20 +347,48 @@ def generalisation_score(df, variant):
     return (_per_seed(df, variant, "new") + _per_seed(df, variant, "out_of_range")) / 2.0
 
 
-def recommend(df):
-    """The default fit: the best by :func:`generalisation_score`, unless one that frees less is practically as good.
+def run_misspecified(config, seed, nominal, prior):
+    """The robustness replicates: :data:`FULL_FAMILY` on robots whose errors exceed the prior; CSV rows."""
+    errors_mm, errors_deg = config.misspecified_errors
+    worse = GeneralisationConfig(**{**{f: getattr(config, f) for f in config.__dataclass_fields__},
+                                    "simulation": config.simulation.replace(length_sd_mm=errors_mm,
+                                                                            angle_sd_deg=errors_deg)})
+    rows = []
+    for k in range(config.n_misspecified_seeds):
+        rep = simulate_replicate(seed + MISSPECIFIED_OFFSET + k, worse, nominal)
+        for variant in FULL_FAMILY:
+            res, status, _, _ = fit(nominal, rep.measured["training"], variant, prior)
+            for group in ("new", "out_of_range"):
+                e = (residuals_of(res.robot, rep.measured[group])[:, :3] if res is not None
+                     else np.full((len(rep.measured[group]), 3), np.nan))
+                rows.append({"seed": rep.seed, "variant": variant, "group": group, "errors_mm": errors_mm,
+                             "errors_deg": errors_deg, "position_rms_mm": _rms(e), "status": status})
+    return rows
 
-    Returns ``(variant, reason)``. Of :data:`FITS`, the one with the lowest
-    mean score over the seeds is kept unless a fit that frees less is worse
-    by at most :data:`EQUIVALENCE_FRACTION` of that score (upper 95 % bound
-    of the paired difference over the seeds) on both ``new`` and
-    ``out_of_range`` postures; the one that frees least of those is then chosen.
+
+def recommend(df, mis):
+    """The default fit; ``(variant, reason)``.
+
+    1. The free set: of :data:`FITS`, the best by :func:`generalisation_score`
+       is compared with each fit that frees fewer parameters
+       (``registration``, ``offsets``); the one that frees least of those worse
+       by at most :data:`EQUIVALENCE_FRACTION` of the best's score (upper 95 %
+       bound of the paired difference over the seeds) on both ``new`` and
+       ``out_of_range`` postures is chosen, else the full set.
+    2. The prior, among :data:`FULL_FAMILY` (the same free set): the one of
+       least worst-case regret over the two scenarios, the reported robots
+       and the robustness ones (errors beyond the prior, ``mis``), the regret
+       being its mean score minus the family's best mean score in that
+       scenario. A default must serve the robot the user has, which the
+       study cannot see.
     """
     score = {v: generalisation_score(df, v) for v in FITS}
     mean = {v: float(score[v].mean()) if score[v].notna().all() else np.inf for v in FITS}
     best = min(FITS, key=lambda v: mean[v])
     margin = EQUIVALENCE_FRACTION * mean[best]
-    for simpler in FITS[: FITS.index(best)]:
+    for simpler in ("registration", "offsets"):
+        if simpler == best:
+            break
         bounds = [t_interval((_per_seed(df, simpler, g) - _per_seed(df, best, g)).to_numpy())[2]
                   for g in ("new", "out_of_range")]
         if all(np.isfinite(b) and b <= margin for b in bounds):
@@ -353,12 +396,19 @@ def recommend(df):
                              f"and is worse by at most {margin:.3f} mm ({100 * EQUIVALENCE_FRACTION:g} % of it; "
                              f"upper 95 % bounds of the paired difference {bounds[0]:+.3f} mm on `new`, "
                              f"{bounds[1]:+.3f} mm out of range)")
-    runner = min((v for v in FITS if v != best), key=lambda v: mean[v])
-    m, lo, hi = t_interval((score[best] - score[runner]).to_numpy())
-    return best, (f"it has the lowest mean score ({mean[best]:.3f} mm; minus the next best, `{runner}`: "
-                  f"{_fmt_ci(m, lo, hi, signed=True)} mm) and no fit that frees less is shown to be within "
-                  f"{margin:.3f} mm ({100 * EQUIVALENCE_FRACTION:g} % of it) on both `new` and `out_of_range` "
-                  "(upper 95 % bounds of the paired differences)")
+    mis_score = {v: float(mis[mis.variant == v].groupby("seed").position_rms_mm.mean().mean()) for v in FULL_FAMILY}
+    regret = {}
+    for v in FULL_FAMILY:
+        regret[v] = max(mean[v] - min(mean[u] for u in FULL_FAMILY),
+                        mis_score[v] - min(mis_score[u] for u in FULL_FAMILY))
+    choice = min(FULL_FAMILY, key=lambda v: (regret[v], FULL_FAMILY.index(v)))
+    simpler_text = "; ".join(
+        f"`{v}` minus `{choice}` " + _fmt_ci(*t_interval((generalisation_score(df, v) - generalisation_score(df, choice))
+                                                         .to_numpy()), signed=True) + " mm" for v in ("offsets",))
+    table = ", ".join(f"`{v}` {mean[v]:.3f} / {mis_score[v]:.3f} mm (regret {regret[v]:.3f})" for v in FULL_FAMILY)
+    return choice, (f"freeing every error beats freeing less ({simpler_text} on the score, paired over the seeds), "
+                    f"and among the fits of that free set (mean score on the reported robots / on the robots built "
+                    f"worse than the prior: {table}) it has the least worst-case regret")
 
 
 def compute(out, seed, quick=False):
@@ -383,15 +433,20 @@ def compute(out, seed, quick=False):
                               **dict(zip(columns, map(float, q)))})
     diff = differences(pd.DataFrame(rows))
     lo, hi = training_ranges(nominal, config.training_fraction)
+    misspecified = run_misspecified(config, seed, nominal, prior)
     files = [write_rows(out / "generalisation.csv", rows),
+             write_rows(out / "generalisation_misspecified.csv", misspecified),
              write_rows(out / "generalisation_validation.csv", validation),
              write_rows(out / "generalisation_differences.csv", diff),
              write_rows(out / "generalisation_poses.csv", poses)]
+    choice, _ = recommend(pd.DataFrame(rows), pd.DataFrame(misspecified))
     files.append(summarise(out, prior, config))
     files.append(write_record(out, "generalisation", seed, {
         "quick": quick, "study": config.to_dict(), "seeds": seeds,
         "validation_seeds": [seed + VALIDATION_OFFSET + k for k in range(config.n_validation_seeds)],
+        "misspecified_seeds": [seed + MISSPECIFIED_OFFSET + k for k in range(config.n_misspecified_seeds)],
         "chosen_prior": {"length_mm": prior[0], "angle_deg": prior[1]}, "hessian": HESSIAN,
+        "recommendation": {"variant": choice, "prior_mm": prior[0], "prior_deg": prior[1]},
         "urdf": f"invcal/model/data/{URDF}", "tip_link": TIP_LINK, "joints": list(nominal.joint_names),
         "joint_units": list(nominal.joint_units), "lower": list(map(float, nominal.lower)),
         "upper": list(map(float, nominal.upper)), "training_lower": list(map(float, lo)),
@@ -482,11 +537,22 @@ def summarise(out, prior, config) -> object:
     one = diff[(diff.variant == "full_1marker") & (diff.group == "new")].iloc[0]
     lines += ["", (f"**One marker or four.** On m1, `full` from one marker minus `full` from four: {said(one)} on new "
                    "postures.")]
-    choice, reason = recommend(df)
+    mis = pd.read_csv(out / "generalisation_misspecified.csv")
+    errors = config.misspecified_errors
+    lines += ["", (f"**Robots built worse than the prior** ({mis.seed.nunique()} more robots, errors of SD "
+                   f"{errors[0]:g} mm and {errors[1]:g}°, the same protocol; held-out RMS, mean over the seeds "
+                   "[95 % t-interval]):"), "", "| variant | new | out of range |", "|---|---|---|"]
+    for v in FULL_FAMILY:
+        cells = [_fmt_ci(*t_interval(mis[(mis.variant == v) & (mis.group == g)].position_rms_mm.to_numpy()))
+                 for g in ("new", "out_of_range")]
+        lines.append(f"| `{v}` | " + " | ".join(cells) + " |")
+    choice, reason = recommend(df, mis)
     prior_text = (f" with a prior of {prior[0]:g} mm on lengths and {prior[1]:g}° on angles"
-                  if choice == "full_prior" else "")
+                  + (" as its shape, its scale estimated from the data" if choice == "full_prior_estimated" else "")
+                  if choice in ("full_prior", "full_prior_estimated") else "")
     n_ok = (df[df.variant.isin(FITS + ("full_1marker",))].groupby(["seed", "variant"]).status.first()
             == "Solve_Succeeded")
+    n_ok = pd.concat([n_ok, mis.groupby(["seed", "variant"]).status.first() == "Solve_Succeeded"])
     lines += ["", (f"**Recommended default for `invcal identify` on such data** (score: the mean of the held-out RMS "
                    f"on `new` and `out_of_range` postures, all markers): `{choice}`{prior_text}, because "
                    f"{reason}. {int(n_ok.sum())} of {n_ok.size} fits ended with `Solve_Succeeded`."), ""]
@@ -496,9 +562,10 @@ def summarise(out, prior, config) -> object:
 
 
 COLOURS = {"registration": "#7f7f7f", "offsets": "#9467bd", "full": "#1f77b4", "full_prior": "#2ca02c",
+           "full_prior_estimated": "#17becf",
            "full_1marker": "#ff7f0e", "truth": "#000000"}
 LABELS = {"registration": "registration only", "offsets": "offsets", "full": "full", "full_prior": "full with prior",
-          "full_1marker": "full, 1 marker", "truth": "simulated truth (floor)"}
+          "full_prior_estimated": "full, prior scale estimated", "full_1marker": "full, 1 marker", "truth": "simulated truth (floor)"}
 
 
 def plot(out):
