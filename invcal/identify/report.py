@@ -118,7 +118,8 @@ def summary_json(result, meas, options) -> dict:
         "position_max_mm": float(dist.max()), "n_points": int(dist.size),
         "noise_mm": _finite(post.get("noise_mm")), "loss": extra.get("loss", "l2"),
         "loss_scale_mm": _finite(extra.get("loss_scale_mm")),
-        "outliers": [str(meas.point_id[i]) or str(i + 1) for i in extra.get("outliers", [])],
+        "outliers": [(str(meas.point_id[i]) or str(i + 1))
+                     + (f" {meas.marker[i]}" if getattr(meas, "marker", ()) else "") for i in extra.get("outliers", [])],
         "options": options,
     }
     if not extra.get("position_only"):

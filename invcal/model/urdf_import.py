@@ -183,7 +183,8 @@ def chain_arguments(path, base_link=None, tip_link=None) -> dict:
         where = f"{path}: joint '{name}'"
         if jtype in _REFUSED:
             raise RobotFileError(f"{where} is {jtype}; only revolute, continuous, prismatic and fixed joints "
-                                 f"can be on the chain from '{base}' to '{tip_link}'")
+                                 f"can be on the chain from '{base}' to '{tip_link}' (start the chain below it "
+                                 f"with --base-link {joint.find('child').get('link')})")
         if jtype != "fixed" and jtype not in _MOVING:
             raise RobotFileError(f"{where} has the unknown type {jtype!r}")
         if joint.find("mimic") is not None:
