@@ -41,70 +41,18 @@ Tolerances:
 import numpy as np
 import pytest
 
-import invcal
 from invcal.cli import build_parser
 from invcal.cli.identify import identify_options
 from invcal.identify.identification import PoseWeights, identify
-from invcal.measure.measurements import Measurements
-from invcal.measure.simulation import random_rotvec
-from invcal.model.rotations import matrix_from_rotvec
+from invcal.measure.tracker_cases import TRACKER_ARMS, small_workspace_tracker
 
-DEG = np.pi / 180
-REFLECTOR = (0.2, -0.3, 250.0)
+ARMS = ("kuka_like_6r", "iiwa_like_7r")  # the worst of the diagnosis' sweep
 
 
-def _kuka_like():
-    return invcal.DHRobot(a=[260.0, 680.0, 35.0, 0.0, 0.0, 0.0], d=[675.0, 0.0, 0.0, 670.0, 0.0, 115.0],
-                          alpha=np.array([-90.0, 0.0, 90.0, -90.0, 90.0, 0.0]) * DEG,
-                          theta_offset=np.array([0.0, -90.0, 0.0, 0.0, 0.0, 0.0]) * DEG,
-                          lower=np.array([-185, -155, -130, -350, -130, -350]) * DEG,
-                          upper=np.array([185, 35, 154, 350, 130, 350]) * DEG, name="kuka_like")
-
-
-def _iiwa_like():
-    return invcal.DHRobot(a=[0.0] * 7, d=[360.0, 0.0, 420.0, 0.0, 400.0, 0.0, 126.0],
-                          alpha=np.array([-90.0, 90.0, 90.0, -90.0, -90.0, 90.0, 0.0]) * DEG,
-                          lower=np.array([-170, -120, -170, -120, -170, -120, -175]) * DEG,
-                          upper=np.array([170, 120, 170, 120, 170, 120, 175]) * DEG, name="iiwa_like")
-
-
-ARMS = {  # name: (nominal, centre pose in deg, seed)
-    "kuka_like_6r": (_kuka_like, (10.0, -60.0, 80.0, 15.0, 45.0, -20.0), 21),
-    "iiwa_like_7r": (_iiwa_like, (10.0, 35.0, -15.0, -70.0, 20.0, 50.0, 10.0), 12),
-}
-
-
-def _rigid(p, R=None):
-    X = np.eye(4)
-    X[:3, :3], X[:3, 3] = np.eye(3) if R is None else R, p
-    return X
-
-
-def _case(nominal, centre_deg, seed, M=150, M_hold=100, half_range_deg=17.5, sigma_mm=0.007):
-    rng = np.random.default_rng(seed)
-    nominal = nominal()
-    n = nominal.n
-    err = np.zeros((n, 4))
-    err[:, [0, 1]] = rng.uniform(0.1, 1.0, (n, 2)) * rng.choice([-1, 1], (n, 2))
-    err[:, [2, 3]] = np.radians(rng.uniform(0.01, 0.1, (n, 2))) * rng.choice([-1, 1], (n, 2))
-    direction = rng.normal(size=3)
-    direction /= np.linalg.norm(direction)
-    base = _rigid(direction * rng.uniform(2000.0, 3000.0), matrix_from_rotvec(random_rotvec(rng)))
-    rng.normal(size=3)  # the diagnosis' random reflector, replaced by REFLECTOR (keeps its random stream)
-    x = np.array(REFLECTOR)
-    truth = nominal.with_errors(err).with_frames(base, _rigid(x), tool_point=True)
-    centre, h = np.radians(centre_deg), np.radians(half_range_deg)
-    q = centre + rng.uniform(-h, h, (M, n))
-    q_hold = centre + rng.uniform(-h, h, (M_hold, n))
-    T = np.full((M, 4, 4), np.nan)
-    T[:, 3] = [0.0, 0.0, 0.0, 1.0]
-    T[:, :3, 3] = truth.fk(q)[:, :3, 3] + rng.normal(0.0, sigma_mm, (M, 3))
-    meas = Measurements(q, T, tuple(str(i) for i in range(M)), f"sim-tracker-{seed}", orientation=False)
-    p_hold = truth.fk(q_hold)[:, :3, 3]
-    rng.normal(0.0, sigma_mm, p_hold.shape)  # the held-out measurement noise (unused: scored on the truth)
-    x_nominal = x + rng.normal(size=3) / np.sqrt(3) * 3.0
-    model = nominal.with_hayati().with_frames(None, _rigid(x_nominal), tool_point=True)
-    return model, meas, q_hold, p_hold, x
+def _case(name):
+    """``(model, measurements, held-out joints, their true positions, the true tool point)`` of an arm."""
+    case = small_workspace_tracker(*TRACKER_ARMS[name])
+    return case["model"], case["meas"], case["q_hold"], case["p_hold_true"], case["tool_true"]
 
 
 def _cli_defaults(model, meas):
@@ -122,7 +70,7 @@ def _scores(result, q_hold, p_hold, tool_true):
 @pytest.fixture(scope="module", params=list(ARMS))
 def arm(request):
     """The case, and its unregularised minimum (Gauss-Newton, no prior: the old path's minimum, reached fast)."""
-    model, meas, q_hold, p_hold, tool_true = _case(*ARMS[request.param])
+    model, meas, q_hold, p_hold, tool_true = _case(request.param)
     ml = identify(model, meas, frames=True, hessian="gauss-newton")
     assert ml.status == "Solve_Succeeded", ml.status
     return {"name": request.param, "model": model, "meas": meas, "q_hold": q_hold, "p_hold": p_hold,

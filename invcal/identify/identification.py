@@ -768,7 +768,10 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
             est_noise, est_tau = _evidence(robot, problem.delta(x0), e, weights, q, w, frames, marker, free,
                                            prior_sd, noise, tau)
             new_noise = est_noise if adapt_noise else noise
-            new_tau = est_tau if adapt_prior else tau
+            # the first solve weighs the prior with a tiny noise: its residuals tell the noise, but its errors are
+            # the unsteadied ones (far along nearly redundant directions), which would make the prior look wide;
+            # the prior's scale is estimated from the second solve on, with the noise it has by then
+            new_tau = est_tau if adapt_prior and not (adapt_noise and k == 0) else tau
         changed = (new_scale != scale or (adapt_noise and abs(new_noise - noise) > ADAPT_RTOL * noise)
                    or (adapt_prior and abs(new_tau - tau) > ADAPT_RTOL * tau))
         rounds.append({"what": "fit", "status": out["status"], "iterations": out["iterations"],
