@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+from invcal.errors import EXIT_INPUT
+
 settings.register_profile(
     "invcal",
     derandomize=True,
@@ -55,3 +57,24 @@ def write_targets(path, T, q=None, ids=None, delimiter=","):
             values += [repr(float(v)) for v in q[k]]
         lines.append(delimiter.join(values))
     Path(path).write_text("\n".join(lines) + "\n")
+
+
+def refused(capsys, code, *fragments):
+    """Assert a one-line refusal: exit 2 with exactly one line on stderr, naming every fragment."""
+    err = capsys.readouterr().err
+    assert code == EXIT_INPUT, err
+    assert err.count("\n") == 1 and err.startswith("invcal"), err
+    assert "Traceback" not in err
+    for f in fragments:
+        assert f in err, err
+    return err
+
+
+def mutate(text, row, column, value):
+    """``text`` (a CSV) with the cell of data row ``row`` (1-based) and ``column`` set to ``value``."""
+    lines = text.splitlines()
+    header = lines[0].split(",")
+    fields = lines[row].split(",")
+    fields[header.index(column)] = value
+    lines[row] = ",".join(fields)
+    return "\n".join(lines) + "\n"

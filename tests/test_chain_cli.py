@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import refused
 
 from invcal.cli import main
-from invcal.errors import EXIT_INPUT, EXIT_OK, EXIT_PARTIAL
+from invcal.errors import EXIT_OK, EXIT_PARTIAL
 from invcal.measure.measurements import (
     Measurements,
     read_joint_table,
@@ -34,17 +35,6 @@ from invcal.model.urdf_import import chain_from_urdf
 
 URDF = Path(__file__).parent / "data" / "lift_arm.urdf"
 LINKS = ["--tip-link", "tool0"]
-
-
-def refused(capsys, code, *fragments):
-    """Exit 2 with exactly one line on stderr, naming every fragment."""
-    err = capsys.readouterr().err
-    assert code == EXIT_INPUT, err
-    assert err.count("\n") == 1 and err.startswith("invcal"), err
-    assert "Traceback" not in err
-    for f in fragments:
-        assert f in err, err
-    return err
 
 
 def work_area(chain, count, seed=7):

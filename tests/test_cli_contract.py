@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import write_targets
+from conftest import refused, write_targets
 
 from invcal import DHRobot, puma560
 from invcal.cli import main
-from invcal.errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PARTIAL
+from invcal.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_PARTIAL
 from invcal.measure.measurements import (
     Measurements,
     read_pose_table,
@@ -20,17 +20,6 @@ from invcal.measure.measurements import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def refused(capsys, code, *fragments):
-    """Exit 2 with exactly one line on stderr, naming every fragment."""
-    err = capsys.readouterr().err
-    assert code == EXIT_INPUT, err
-    assert err.count("\n") == 1 and err.startswith("invcal"), err
-    assert "Traceback" not in err
-    for f in fragments:
-        assert f in err, err
-    return err
 
 
 @pytest.fixture(scope="module")

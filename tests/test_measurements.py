@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import mutate
 
 from invcal import puma560
 from invcal.measure.measurements import (
@@ -59,15 +60,6 @@ def test_columns_found_by_name_and_degrees_accepted(tmp_path):
     # no point_id column: labels are empty
     text = "\n".join(",".join(r[1:]) for r in [header] + rows)
     assert read_measurements(write(tmp_path, text + "\n", "n.csv"), puma560()).point_id == ("", "", "")
-
-
-def mutate(text, row, column, value):
-    lines = text.splitlines()
-    header = lines[0].split(",")
-    fields = lines[row].split(",")
-    fields[header.index(column)] = value
-    lines[row] = ",".join(fields)
-    return "\n".join(lines) + "\n"
 
 
 @pytest.mark.parametrize(

@@ -6,6 +6,7 @@ long form has no quaternions, so positions and joint values come back bit for bi
 
 import numpy as np
 import pytest
+from conftest import mutate
 
 from invcal import puma560
 from invcal.measure.measurements import (
@@ -111,15 +112,6 @@ def test_prismatic_joint_columns(tmp_path):
     assert measurements_to_csv(Measurements(q, robot.fk(q), ("a", "b", "c"))).startswith("point_id,q1_rad,q2_rad,")
     puma = Measurements(np.zeros((1, 6)), puma560().fk(np.zeros((1, 6))), ("",), joint_units=puma560().joint_units)
     assert measurements_to_csv(puma).startswith("point_id,q1_rad,q2_rad,q3_rad,q4_rad,q5_rad,q6_rad,x_mm")
-
-
-def mutate(text, row, column, value):
-    lines = text.splitlines()
-    header = lines[0].split(",")
-    fields = lines[row].split(",")
-    fields[header.index(column)] = value
-    lines[row] = ",".join(fields)
-    return "\n".join(lines) + "\n"
 
 
 def set_pose(text, pose, column, value):
