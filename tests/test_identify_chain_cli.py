@@ -122,3 +122,16 @@ def test_marker_frame_is_written_and_predicts_the_same(data, capsys):
         assert main(["validate", str(out / "identified.toml"), str(data / "test.csv"), "--out", str(out / "v")]) == 0
         rms.append(json.loads((out / "v" / "summary.json").read_text())["position_rms_mm"])
     assert rms[0] == pytest.approx(rms[1], abs=1e-9)  # the frame re-expresses the markers, moves none
+
+
+def test_validate_skips_a_marker_the_model_does_not_have(data, capsys):
+    """A held-out session may carry a marker the identification never saw: warned about and left out."""
+    out = data / "id_skip"
+    assert main(["identify", str(URDF), str(data / "train.csv"), "--out", str(out), "--tip-link", "tool0"]) == 0
+    text = (data / "test.csv").read_text().splitlines()
+    extra = text[1].replace(",BL,", ",XX,", 1)
+    (data / "extra.csv").write_text("\n".join(text + [extra]) + "\n")
+    capsys.readouterr()
+    assert main(["validate", str(out / "identified.toml"), str(data / "extra.csv"), "--out", str(out / "v")]) == 0
+    assert "skipped 1 rows of markers" in capsys.readouterr().err
+    assert json.loads((out / "v" / "summary.json").read_text())["n_points"] == 200

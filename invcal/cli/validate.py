@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
-from .common import add_link_options, check_output_dir
+import numpy as np
+
+from .common import UsageError, add_link_options, check_output_dir
 
 
 def _cmd_validate(args) -> int:
@@ -20,6 +23,16 @@ def _cmd_validate(args) -> int:
     else:
         robot = load_robot(args.identified)
     meas = read_measurements(args.measurements, robot)
+    if getattr(meas, "marker", ()) and robot.marker_names:
+        unknown = [m for m in dict.fromkeys(meas.marker) if m not in robot.marker_names]
+        if unknown:  # a marker the identification never saw: nothing to predict it with, the rest still counts
+            keep = np.array([m in robot.marker_names for m in meas.marker])
+            if not keep.any():
+                raise UsageError(f"{args.measurements}: none of its markers ({', '.join(unknown)}) is in "
+                                 f"{args.identified} ({', '.join(robot.marker_names)})")
+            print(f"invcal: warning: skipped {int((~keep).sum())} rows of markers {args.identified} does not have: "
+                  f"{', '.join(unknown)}", file=sys.stderr)
+            meas = meas.subset(keep)
     summary = validation_summary(robot, meas)
     summary["identified"] = str(args.identified)
     summary["measurements"] = str(args.measurements)
