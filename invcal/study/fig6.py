@@ -64,7 +64,7 @@ def compute(out, seed, quick=False):
 def plot(out):
     df = pd.read_csv(out / "fig6_trajectory.csv")
     timing = pd.read_csv(out / "fig6_timing.csv")
-    fig, axes = figure(1, 2, height_in=3.1)
+    fig, axes = figure(1, 2, height_in=3.6)
     ax = axes[0]
     ax.plot(df.t_s, df.before_position_mm, color=COLOURS["before"], label="before compensation")
     ax.plot(df.t_s, df.hopfield1_position_mm, color=COLOURS["hopfield"], label="after one Hopfield iteration")
@@ -74,7 +74,7 @@ def plot(out):
     ax.set_xlabel("time along the trajectory (s)")
     ax.set_ylabel("position error (mm)")
     ax = axes[1]
-    ax.plot(df.t_s, df.settling_time_ms, color=COLOURS["hopfield"], label="circuit settling time (1 %)")
+    ax.plot(df.t_s, df.settling_time_ms, color="#9467bd", label="Hopfield circuit settling time (1 %)")
     single = float(timing[timing["mode"] == "single_pose"].us_per_point.iloc[0]) / 1e3
     batch = float(timing[timing["mode"] == "batch_of_200"].us_per_point.iloc[0]) / 1e3
     ax.axhline(CYCLE_S * 1e3, color="k", ls="--", lw=0.8, label="25 ms control cycle")
@@ -85,6 +85,6 @@ def plot(out):
     ax.set_ylabel("time (ms)")
     handles = axes[0].get_legend_handles_labels()
     h2 = ax.get_legend_handles_labels()
-    fig.legend(handles[0] + h2[0], handles[1] + h2[1], loc="lower center", ncol=3, frameon=False,
-               bbox_to_anchor=(0.5, 0.0))
-    return [save(fig, out / "fig6.png", (0.0, 0.2, 1.0, 1.0))]
+    fig.legend(handles[0] + h2[0], handles[1] + h2[1], loc="lower center", ncol=2, frameon=False,
+               bbox_to_anchor=(0.5, 0.0), fontsize=7)
+    return [save(fig, out / "fig6.png", (0.0, 0.25, 1.0, 1.0))]

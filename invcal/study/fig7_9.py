@@ -34,7 +34,7 @@ from ..model.pose import orientation_error_deg, position_error_mm
 from ..model.puma560 import puma560, puma560_actual
 from .common import write_record, write_rows
 from .pipeline import PAPER_HOPFIELD
-from .plotting import COLOURS, figure, legend_below, save
+from .plotting import COLOURS, figure, save
 
 TUNED_LAMBDA = 0.01
 METHODS = {
@@ -44,7 +44,8 @@ METHODS = {
     "hopfield_tuned": f"Hopfield, Λ = {TUNED_LAMBDA:g} I, stable state",
     "optimisation": "optimisation",
 }
-STYLES = {"newton_raphson": dict(color=COLOURS["newton_raphson"]),
+STYLES = {"newton_raphson": dict(color=COLOURS["newton_raphson"], ls="-.", lw=1.8, zorder=4, marker="o", ms=2.5,
+                                  markevery=10),
           "hopfield_25ms": dict(color=COLOURS["hopfield"], ls="--"),
           "hopfield": dict(color=COLOURS["hopfield"]),
           "hopfield_tuned": dict(color=COLOURS["hopfield_tuned"]),
@@ -81,6 +82,15 @@ def compute(out, seed, quick=False):
 
 
 def plot(out):
+    """Figs. 7-9 from ``fig7_9.csv``.
+
+    Newton-Raphson is drawn dash-dotted with dots on top of the Hopfield curves it coincides with; a failed
+    point (not converged, or a refused step) is an ``x`` of its method's colour; a value at or below the
+    floor, where only rounding is left, is drawn at the floor as a ``v``; the legend, one entry per meaning,
+    sits below the axes with room for all of it.
+    """
+    from matplotlib.lines import Line2D
+
     df = pd.read_csv(out / "fig7_9.csv")
     written = []
     # below these floors the errors are rounding (optimisation solves to 1e-9 mm); above the
@@ -89,26 +99,47 @@ def plot(out):
     for name, column, label, log in (("fig7", "position_mm", "position error (mm)", True),
                                      ("fig8", "orientation_deg", "orientation error (deg)", True),
                                      ("fig9", "max_correction_rad", "largest joint correction (rad)", True)):
-        fig, ax = figure(1, 1, height_in=3.3)
+        fig, ax = figure(1, 1, height_in=4.0)
         low, high = limits[column]
         if column != "max_correction_rad":
             before = df[df.method == "before"]
             ax.plot(before.theta5_rad, before[column], color=COLOURS["before"], label="before compensation")
+        any_failed = any_floor = any_ceiling = False
         for method, label_m in METHODS.items():
             part = df[df.method == method]
-            values = part[column].where(np.isfinite(part[column])).clip(low, high)
+            raw = part[column].where(np.isfinite(part[column]))
+            values = raw.clip(low, high)
             ax.plot(part.theta5_rad, values, label=label_m, **STYLES[method])
+            colour = STYLES[method]["color"]
             failed = part[~part.status.isin(["ok", "converged"])]
             if len(failed):
-                ax.plot(failed.theta5_rad, failed[column].clip(low, high), "x", ms=3, color=STYLES[method]["color"],
-                        label=f"{label_m}: {'step refused' if method == 'newton_raphson' else 'not converged'}")
+                any_failed = True
+                ax.plot(failed.theta5_rad, failed[column].clip(low, high), "x", ms=4, color=colour, zorder=5)
+            floor, ceiling = part[raw <= low], part[raw >= high]
+            if len(floor):
+                any_floor = True
+                ax.plot(floor.theta5_rad[::8], np.full(len(floor[::8]), low), "v", ms=4, color=colour, zorder=5)
+            if len(ceiling):
+                any_ceiling = True
+                ax.plot(ceiling.theta5_rad, np.full(len(ceiling), high), "^", ms=4, color=colour, zorder=5)
+        handles, labels = ax.get_legend_handles_labels()
+        grey = "0.35"
+        if any_failed:
+            handles.append(Line2D([], [], ls="", marker="x", color=grey))
+            labels.append("not converged (Hopfield, optimisation) or step refused (Newton-Raphson)")
+        if any_floor:
+            handles.append(Line2D([], [], ls="", marker="v", color=grey))
+            labels.append(f"at or below {low:g} (rounding; drawn at the floor)")
+        if any_ceiling:
+            handles.append(Line2D([], [], ls="", marker="^", color=grey))
+            labels.append(f"at or above {high:g} (drawn at the ceiling)")
         if log:
             ax.set_yscale("log")
-        ax.set_ylim(low * 0.8, high * 1.25)
-        ax.text(0.01, 0.93, f"values clipped to [{low:g}, {high:g}]", transform=ax.transAxes, fontsize=7,
-                color="0.4")
+        ax.set_ylim(low * 0.6, high * 1.6)
         ax.set_xlabel("joint 5 value θ5 (rad)")
         ax.set_ylabel(label)
-        rect = legend_below(fig, ax, ncol=2, rows=3)
-        written.append(save(fig, out / f"{name}.png", rect))
+        fig.legend(handles, labels, loc="lower center", ncol=2, frameon=False, bbox_to_anchor=(0.5, 0.0),
+                   fontsize=7)
+        rows = -(-len(handles) // 2)
+        written.append(save(fig, out / f"{name}.png", (0.0, 0.03 + 0.043 * rows, 1.0, 1.0)))
     return written

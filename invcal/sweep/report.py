@@ -59,6 +59,7 @@ def summarise_weights(csv: Path, out: Path):
     ax.set_xscale("log")
     ax.set_xlabel("worst position error on the singular path (mm)")
     ax.set_ylabel("worst orientation error (deg)")
+    ax.legend(loc="best", fontsize=7)  # every marker kind: the settings, the front, the paper's, the recommended
     fig.colorbar(sc, ax=ax, label="log10 largest joint correction (rad)")
     ax = axes[1]
     for L, part in both.groupby("balance_mm_per_rad"):
