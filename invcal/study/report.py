@@ -34,6 +34,34 @@ def _table3(out):
     return "\n".join(lines), t3
 
 
+def drift_lines(out) -> list:
+    """REPORT.md's Table 4 paragraph, computed from ``table4_drift.csv``: the drift's size is chosen, not measured."""
+    from .table4 import DRIFT_POSITION_MM
+
+    df = pd.read_csv(out / "table4_drift.csv")
+    size = float(np.linalg.norm(DRIFT_POSITION_MM))
+    at = {m: float(v) for m, v in df[np.isclose(df.drift_mm, df.drift_mm.iloc[(df.drift_mm - size).abs().argmin()])]
+          .set_index("method").position_mean_mm.items()}
+    zero = df[df.drift_mm == 0.0].set_index("method").position_mean_mm
+    top = df[df.drift_mm == df.drift_mm.max()].set_index("method").position_mean_mm
+    compensated = [m for m in zero.index if m != "before"]
+    best0 = min(compensated, key=lambda m: zero[m])
+    return [
+        f"**The drift's size ({size:.1f} mm) was chosen so that the compensations land near the paper's Table 4"
+        " (1.25-1.58 mm); it is a free parameter of this scenario, not something the simulation or the paper"
+        " measured.** The sweep (`table4_drift.csv`, `table4_drift.png`) shows what it decides: with no drift the"
+        f" best compensation (`{best0}`) reaches {zero[best0]:.3f} mm and the worst (`{max(compensated, key=lambda m: zero[m])}`)"
+        f" {max(zero[m] for m in compensated):.3f} mm; at {size:.1f} mm they lie between"
+        f" {min(at[m] for m in compensated):.3f} and {max(at[m] for m in compensated):.3f} mm; at"
+        f" {df.drift_mm.max():g} mm between {min(top[m] for m in compensated):.3f} and"
+        f" {max(top[m] for m in compensated):.3f} mm. A drift of the set-up is one explanation the paper offered"
+        " for its smaller real-world gains; this study shows the size of drift that would produce them, not that"
+        " one occurred.",
+        "",
+        "![Table 4's drift swept](table4_drift.png)",
+    ]
+
+
 def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
     out = Path(out)
     t2r = pd.read_csv(out / "table2_residuals.csv")
@@ -251,10 +279,7 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
                      f"{_f(b['mean'], 3)} / {_f(b['sd'], 3)} / {_f(b['max'], 3)} |")
     lines += [
         "",
-        "A drift of the measuring set-up between calibration and evaluation produces the paper's pattern: every"
-        " compensation lands near the drift's size, the most accurate ones (optimisation, hybrid) closest to it"
-        " with the smallest spread, as in the paper (1.25 ± 0.14 mm); without drift the simulation's gains"
-        " return. Repeatability at the Puma's specification adds only hundredths of a millimetre.",
+        *drift_lines(out),
         "",
         "## Fig. 4: learning curves",
         "",
