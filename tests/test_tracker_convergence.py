@@ -21,7 +21,8 @@ defaults, taken here from its own parser and ``prior_choice``).
 Tolerances:
 
 * ``<= 50`` IPOPT iterations over all solves (the empirical-Bayes noise
-  and prior-scale iteration runs a few solves here): the defaults need 11 and 28; the old path
+  and prior-scale iteration runs a few solves here): the defaults need 23 and 30 (benchmark row
+  ``tracker_convergence``); the old path
   hundreds to thousands. An iteration count, not a time, so load-free.
 * held-out RMS against the noise-free truth at most 1.25x the unregularised
   fit's: the prior must not cost accuracy where the data do speak (both reach

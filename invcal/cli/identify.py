@@ -142,10 +142,9 @@ def identify_options(args, model, meas, frames) -> dict:
 
 def _error_names(model, meas, frames):
     """The error names identify will use (a chain gets the measurements' markers)."""
-    markers = tuple(dict.fromkeys(getattr(meas, "marker", ()) or ()))
-    if markers and hasattr(model, "with_markers"):
-        model = model.with_markers({m: model.markers.get(m, [0.0, 0.0, 0.0]) for m in markers})
-    return model.error_names(frames)
+    from ..identify.identification import with_measured_markers
+
+    return with_measured_markers(model, meas).error_names(frames)
 
 
 def _is_offset(name: str) -> bool:

@@ -212,6 +212,17 @@ def marker_rows(robot, meas):
         raise IdentificationInputError(f"{_source(meas)}: {exc}") from None
 
 
+def with_measured_markers(model, meas):
+    """``model`` with the measurements' markers, in their order of first appearance: the robot file's points
+    where it has them, the flange origin (a start for the registration) where it does not. Unchanged without
+    markers (or for a D-H robot, which cannot carry them)."""
+    names = tuple(dict.fromkeys(getattr(meas, "marker", ()) or ()))
+    if not names or not hasattr(model, "with_markers"):
+        return model
+    known = model.markers
+    return model.with_markers({nm: known.get(nm, np.zeros(3)) for nm in names})
+
+
 def residuals_of(robot, meas, position_only=None) -> np.ndarray:
     """``(M, 6)`` residuals ``pose_error(measured, robot)`` (mm, rad); NaN rotation parts when position-only.
 
@@ -609,8 +620,7 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         if not frames:
             raise IdentificationInputError(f"{_source(meas)}: several markers are identified with the base and "
                                            "their points (frames=True)")
-        known = model.markers
-        model = model.with_markers({nm: known.get(nm, np.zeros(3)) for nm in names_meas})
+        model = with_measured_markers(model, meas)
         tool = "point"
     marker = marker_rows(model, meas)
     measured_orientation = getattr(meas, "orientation", True)

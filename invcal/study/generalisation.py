@@ -60,6 +60,7 @@ wall time of every fit, the only non-deterministic content) and
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -350,9 +351,8 @@ def generalisation_score(df, variant):
 def run_misspecified(config, seed, nominal, prior):
     """The robustness replicates: :data:`FULL_FAMILY` on robots whose errors exceed the prior; CSV rows."""
     errors_mm, errors_deg = config.misspecified_errors
-    worse = GeneralisationConfig(**{**{f: getattr(config, f) for f in config.__dataclass_fields__},
-                                    "simulation": config.simulation.replace(length_sd_mm=errors_mm,
-                                                                            angle_sd_deg=errors_deg)})
+    worse = dataclasses.replace(config, simulation=config.simulation.replace(length_sd_mm=errors_mm,
+                                                                             angle_sd_deg=errors_deg))
     rows = []
     for k in range(config.n_misspecified_seeds):
         rep = simulate_replicate(seed + MISSPECIFIED_OFFSET + k, worse, nominal)
