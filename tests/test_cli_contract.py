@@ -210,7 +210,8 @@ def test_reproduce_interrupted_leaves_the_folder_as_it_was(tmp_path, monkeypatch
     (out / "table3.csv").write_text("previous run\n")
     (out / "benchmarks.csv").write_text("not reproduce's\n")
     monkeypatch.setattr(rep, "STUDIES", (("table3", _Study("table3", False)), ("fig4", _Study("fig4", True))))
-    assert main(["reproduce", "--out", str(out)]) == EXIT_INTERRUPTED
+    tuning = str(Path(__file__).resolve().parents[1] / "results" / "tuning.csv")
+    assert main(["reproduce", "--out", str(out), "--tuning", tuning]) == EXIT_INTERRUPTED
     assert capsys.readouterr().err.strip().splitlines()[-1] == "invcal: interrupted; nothing written"
     assert (out / "table3.csv").read_text() == "previous run\n"  # not half-replaced
     assert sorted(p.name for p in out.iterdir()) == ["benchmarks.csv", "table3.csv"]
@@ -218,7 +219,7 @@ def test_reproduce_interrupted_leaves_the_folder_as_it_was(tmp_path, monkeypatch
     # a complete run moves its files in and keeps the others
     monkeypatch.setattr(rep, "STUDIES", (("table3", _Study("table3", False)),))
     monkeypatch.setattr(rep, "write_report", lambda out, seed, seconds, quick: _write(Path(out) / "REPORT.md"))
-    assert main(["reproduce", "--out", str(out)]) == EXIT_OK
+    assert main(["reproduce", "--out", str(out), "--tuning", tuning]) == EXIT_OK
     assert (out / "table3.csv").read_text() == "x\n1\n" and (out / "benchmarks.csv").exists()
     assert (out / "REPORT.md").exists() and (out / "reproduce.json").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["results"]

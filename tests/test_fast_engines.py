@@ -110,13 +110,21 @@ def calibration():
     return pipeline.run(1996, quick=True)
 
 
-@pytest.mark.parametrize("method", pipeline.METHODS[1:])
+#: Table 3's methods with a real-time form (the scikit-learn, compliance and re-encoded polynomial
+#: baselines have none: ``RealtimeCompensator`` refuses them with a TypeError, tested below).
+REALTIME = ("kinematic_calibration", "optimisation", "pisigma", "pisigma_lms", "pisigma_ridge", "hopfield",
+            "newton_raphson", "hybrid", "polynomial", "kinematic_calibration_frames")
+
+
+@pytest.mark.parametrize("method", REALTIME)
 def test_realtime_path_returns_what_the_batched_compensator_returns(calibration, method):
     cal = calibration
     idx = cal.data.subsets.test
-    ref = cal.compensate(method, idx)
-    fast = RealtimeCompensator(cal.compensators[method])
+    # Table 3's optimisation is IPOPT's; the real-time path is that of the fast engine (batched LM)
+    comp = cal.fast_optimisation if method == "optimisation" else cal.compensators[method]
     T, q0, M = cal.data.desired[idx], cal.data.q_nominal[idx], cal.data.measurements.T[idx]
+    ref = comp.compensate(T, q0, M) if method == "optimisation" else comp.compensate(T, q0)
+    fast = RealtimeCompensator(comp)
     out = [fast(T[k], q0[k], M[k]) for k in range(idx.size)]
     assert all(o.fast for o in out)  # every test pose is one the compiled expression accepts
     assert [o.status for o in out] == list(ref.status)
@@ -124,6 +132,12 @@ def test_realtime_path_returns_what_the_batched_compensator_returns(calibration,
     # which pins the joints to ~1e-12 rad (1e-9 mm over ~500 mm lever arms, or the wrist's 1e-12 rad)
     tol = 1e-13 if method.startswith(("pisigma", "polynomial")) else 1e-10
     np.testing.assert_allclose(np.array([o.q for o in out]), ref.q, rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("method", sorted(set(pipeline.METHODS[1:]) - set(REALTIME)))
+def test_realtime_path_refuses_a_compensator_it_has_no_form_for(calibration, method):
+    with pytest.raises(TypeError, match="no real-time form"):
+        RealtimeCompensator(calibration.compensators[method])
 
 
 @pytest.mark.parametrize("method", ["newton_raphson", "hopfield"])
@@ -143,7 +157,7 @@ def test_realtime_path_hands_singular_poses_to_the_batched_compensator(calibrati
 
 
 def test_realtime_rejects_bad_calls(calibration):
-    opt = RealtimeCompensator(calibration.compensators["optimisation"])
+    opt = RealtimeCompensator(calibration.fast_optimisation)
     T, q0 = calibration.data.desired[0], calibration.data.q_nominal[0]
     with pytest.raises(ValueError, match="T_measured"):
         opt(T, q0)

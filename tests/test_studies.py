@@ -1,6 +1,7 @@
 """Every study, reduced (``quick``), through ``invcal reproduce``; and their determinism."""
 
 import json
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -10,12 +11,14 @@ from invcal.study import pipeline
 from invcal.study.reproduce import STUDIES
 
 SEED = 5
+#: The committed tuning: the studies read their hyper-parameters from it.
+TUNING = str(Path(__file__).resolve().parents[1] / "results" / "tuning.csv")
 
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("results")
-    assert main(["reproduce", "--out", str(out), "--seed", str(SEED), "--quick"]) == 0
+    assert main(["reproduce", "--out", str(out), "--seed", str(SEED), "--quick", "--tuning", TUNING]) == 0
     return out
 
 
@@ -24,7 +27,9 @@ def test_every_study_writes_its_files(results):
     assert record["seed"] == SEED and record["config"] == {"quick": True}
     for name, _ in STUDIES:
         study = json.loads((results / f"{name}.json").read_text())
-        assert study["seed"] == SEED and "numpy" in study["versions"]
+        # the seeds study records its report seeds, every other the paper table's seed
+        assert (study["seed"] == list(pipeline.REPORT_SEEDS[:2]) if name == "table3_seeds"
+                else study["seed"] == SEED) and "numpy" in study["versions"]
     for png in ("fig4", "fig5", "fig6", "fig7", "fig8", "fig9"):
         assert (results / f"{png}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (results / "REPORT.md").read_text()
@@ -67,7 +72,7 @@ def test_same_seed_same_bytes(results, tmp_path):
 
     from invcal.study.reproduce import reproduce
 
-    reproduce(tmp_path, SEED, quick=True, stream=io.StringIO())
+    reproduce(tmp_path, SEED, quick=True, stream=io.StringIO(), tuning=TUNING)
     timed = {"table2_timing.csv", "fig6_timing.csv", "fig6.png", "cost.csv", "REPORT.md"}  # wall times
     compared = 0
     for path in results.iterdir():
@@ -75,3 +80,25 @@ def test_same_seed_same_bytes(results, tmp_path):
             assert (tmp_path / path.name).read_bytes() == path.read_bytes(), path.name
             compared += 1
     assert compared >= 15
+
+
+def test_table3_over_seeds_and_the_ipopt_cross_check(results):
+    """The seeds study (2 report seeds when reduced): long form, every method, paired differences, and
+    IPOPT agreeing with the batched LM on every training target. Both solve the same problem to 1e-9 mm
+    (LM) and to IPOPT's tol 1e-10 on the cost; the minimiser is unique (six joints, full rank), so their
+    joints agree to ~1e-9 rad and the flange positions to ~1e-6 mm (1e-9 rad over 1000 mm)."""
+    df = pd.read_csv(results / "table3_seeds.csv")
+    assert list(df.columns) == ["seed", "method", "metric", "value"]
+    assert sorted(df.seed.unique()) == list(pipeline.REPORT_SEEDS[:2])
+    assert set(df.method) == set(pipeline.METHODS)
+    assert {"grid_position_mean_mm", "offgrid_position_mean_mm", "grid_orientation_mean_deg"} <= set(df.metric)
+    diffs = pd.read_csv(results / "table3_seeds_differences.csv")
+    for col in ("a", "b", "metric", "n", "difference", "difference_low", "difference_high", "ratio", "wins"):
+        assert col in diffs.columns
+    check = pd.read_csv(results / "table3_crosscheck.csv")
+    assert (check.ipopt_status == "converged").all()
+    assert check.dq_max_rad.max() < 1e-6 and check.position_difference_mm.max() < 1e-4
+    sets = pd.read_csv(results / "pose_sets.csv")
+    assert set(sets.seed) == {SEED, *pipeline.REPORT_SEEDS[:2]}
+    report = (results / "REPORT.md").read_text()
+    assert "### Table 3 over several robots" in report and "crosscheck.png" in report

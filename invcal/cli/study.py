@@ -5,14 +5,24 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import check_output_dir, whole_number
+from .common import UsageError, check_output_dir, whole_number
 
 
 def _cmd_reproduce(args) -> int:
+    from ..study.pipeline import TUNING_SEEDS
     from ..study.reproduce import reproduce
+    from ..study.tuning import TuningFileError, read_tuned
 
     check_output_dir(args.out)
-    reproduce(args.out, args.seed, args.quick)
+    if args.seed in TUNING_SEEDS:
+        raise UsageError(f"--seed {args.seed} is a tuning seed (hyper-parameters are chosen on "
+                         f"{', '.join(map(str, TUNING_SEEDS))}); report on another seed")
+    tuning = Path(args.out) / "tuning.csv" if args.tuning is None else Path(args.tuning)
+    try:
+        read_tuned(tuning)
+    except (FileNotFoundError, TuningFileError) as exc:
+        raise UsageError(str(exc)) from None
+    reproduce(args.out, args.seed, args.quick, tuning=tuning)
     return 0
 
 
@@ -43,6 +53,8 @@ def register(sub) -> None:
     rep.add_argument("--out", default="results", metavar="DIR", help="output directory (default results/)")
     rep.add_argument("--seed", type=whole_number(0), default=1996, help="random seed (default 1996)")
     rep.add_argument("--quick", action="store_true", help="reduced sizes (for tests; not the numbers to quote)")
+    rep.add_argument("--tuning", metavar="FILE", default=None,
+                     help="the hyper-parameters chosen by studies/tuning.py (default DIR/tuning.csv)")
     rep.set_defaults(func=_cmd_reproduce)
 
     sweep = sub.add_parser(

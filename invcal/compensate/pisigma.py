@@ -24,7 +24,9 @@ Training, on the optimisation-compensation targets:
   and the same for ``q_j`` and ``q_j ± 2π``, where ``sin q_j`` is flat and
   two-to-one wherever a joint's range crosses ±90°, as joints 4 and 5 do in
   the calibration area) and standardised (zero mean, unit variance over the
-  training set); the network started at
+  training set) — the shared :class:`~invcal.compensate.encoding.JointEncoder`,
+  whose arrays the network keeps as ``input_centre_``, ``input_range_``,
+  ``input_mean_``, ``input_scale_`` (:meth:`PiSigma.encoder`); the network started at
   the least-squares linear fit (one unit the fitted line, the others near 1)
   and all 42 weights of a network fitted jointly by Levenberg-Marquardt with
   the analytic Jacobian ``∂y/∂w_kj = s_out prod_{i≠k} h_i x̃_j``.
@@ -51,6 +53,12 @@ import numpy as np
 
 from ..fileio import atomic_write_text
 from .base import CompensationResult, Compensator, check_inputs
+from .encoding import (
+    JointEncoder,
+    check_joint_units,
+    linear_range,
+    wrap_angle,  # noqa: F401 (re-exported: it was defined here)
+)
 
 FORMAT = "invcal.compensate.pisigma/1"
 
@@ -58,14 +66,6 @@ FORMAT = "invcal.compensate.pisigma/1"
 def encode(q) -> np.ndarray:
     """The paper's input encoding ``x_j = sin(q_j)``, shape ``(..., n)``."""
     return np.sin(np.asarray(q, dtype=float))
-
-
-def wrap_angle(v) -> np.ndarray:
-    """Angles ``v`` (rad) wrapped into ``(-π, π]``: ``v - 2π ceil((v - π) / 2π)``."""
-    v = np.asarray(v, dtype=float)
-    k = np.ceil((v - np.pi) * (0.5 / np.pi))
-    k *= 2.0 * np.pi
-    return v - k
 
 
 def _augment(X):
@@ -180,12 +180,20 @@ class PiSigma(Compensator):
         units = getattr(self, "input_units_", None)
         return np.flatnonzero([u == "mm" for u in units]) if units else np.zeros(0, dtype=int)
 
+    def encoder(self) -> JointEncoder:
+        """The ``"lm"`` input encoding as a :class:`~invcal.compensate.encoding.JointEncoder` on this
+        network's arrays (``input_centre_``, ``input_range_``, ``input_mean_``, ``input_scale_``, not
+        copies): ``encoder().transform(q)`` is the standardised input ``x`` ``(..., n)`` of ``q`` ``(..., n)``."""
+        if self.training != "lm":
+            raise ValueError(f"encoder(): the shared encoding is training 'lm''s, this network's is {self.training!r}")
+        units = getattr(self, "input_units_", None) or ("rad",) * self.input_centre_.size
+        return JointEncoder.from_parameters(units, self.input_centre_, self.input_range_, self.input_mean_,
+                                            self.input_scale_)
+
     def _encode(self, q):
         if self.training == "lm":
-            # wrap q - c into (-π, π] first, so that q and q ± 2π (the same joint position) encode alike
-            X = np.sin(0.5 * wrap_angle(np.asarray(q, dtype=float) - self.input_centre_))
-        else:
-            X = encode(q)
+            return self.encoder().raw(q)
+        X = encode(q)
         lin = self._linear()
         if lin.size:
             X[..., lin] = (np.asarray(q, dtype=float)[..., lin] - self.input_centre_[lin]) / self.input_range_[lin]
@@ -194,7 +202,7 @@ class PiSigma(Compensator):
     def _inputs(self, q):
         return _augment((self._encode(q) - self.input_mean_) / self.input_scale_)
 
-    def fit(self, q0, dq, joint_units=None) -> "PiSigma":
+    def fit(self, q0, dq, joint_units=None) -> PiSigma:
         """Train on nominal joint values ``q0`` ``(P, n)`` and target corrections ``dq`` ``(P, m)``.
 
         ``joint_units``: ``"rad"`` or ``"mm"`` per input (a robot's ``joint_units``; default all rad);
@@ -206,26 +214,22 @@ class PiSigma(Compensator):
         if self.training not in ("lms", "lm"):
             raise ValueError(f"training must be 'lms' or 'lm', got {self.training!r}")
         d = q0.shape[1]
-        units = ("rad",) * d if joint_units is None else tuple(joint_units)
-        if len(units) != d or any(u not in ("rad", "mm") for u in units):
-            raise ValueError(f"joint_units must be {d} of 'rad', 'mm', got {units}")
+        units = check_joint_units(joint_units, d)
         self.input_units_ = units
-        self.input_centre_ = np.zeros(d)
-        self.input_range_ = np.ones(d)
-        self.input_mean_, self.input_scale_ = np.zeros(d), np.ones(d)
-        lin = self._linear()
         if self.training == "lm":
-            # centre the angles on their circular mean before the sine, halve them so the encoding is
-            # one-to-one over ±180° (sin q is flat and two-to-one where q crosses ±90°)
-            self.input_centre_ = np.arctan2(np.sin(q0).mean(axis=0), np.cos(q0).mean(axis=0))  # circular mean
-        if lin.size:  # lengths: linear, the training range onto [-1, 1]
-            lo, hi = q0[:, lin].min(axis=0), q0[:, lin].max(axis=0)
-            self.input_centre_[lin] = 0.5 * (lo + hi)
-            self.input_range_[lin] = np.where(hi > lo, 0.5 * (hi - lo), 1.0)
-        if self.training == "lm":
-            X = self._encode(q0)
-            self.input_mean_ = X.mean(axis=0)
-            self.input_scale_ = np.where(X.std(axis=0) > 0, X.std(axis=0), 1.0)
+            # the shared re-encoding (invcal.compensate.encoding): angles centred on their circular mean
+            # and halved before the sine, so the encoding is one-to-one over ±180° (sin q is flat and
+            # two-to-one where q crosses ±90°); lengths linear; then standardised
+            enc = JointEncoder().fit(q0, units)
+            self.input_centre_, self.input_range_ = enc.centre_, enc.half_range_
+            self.input_mean_, self.input_scale_ = enc.mean_, enc.scale_
+        else:
+            self.input_centre_ = np.zeros(d)
+            self.input_range_ = np.ones(d)
+            self.input_mean_, self.input_scale_ = np.zeros(d), np.ones(d)
+            lin = self._linear()
+            if lin.size:  # lengths: linear, the training range onto [-1, 1]
+                self.input_centre_[lin], self.input_range_[lin] = linear_range(q0[:, lin])
         Xa = self._inputs(q0)
         rms = np.sqrt(np.mean(dq**2, axis=0))
         self.output_scale_ = np.where(rms > 0, rms, 1.0)
@@ -361,11 +365,8 @@ class PiSigma(Compensator):
     def _encode_rows(self, Qt):
         """The raw encoding of joint values given as ``(n, P)`` rows."""
         if self.training == "lm":
-            u = wrap_angle(Qt - self.input_centre_[:, None])
-            u *= 0.5
-            S = np.sin(u, out=u)
-        else:
-            S = np.sin(Qt)
+            return self.encoder().raw_rows(Qt)
+        S = np.sin(Qt)
         lin = self._linear()
         if lin.size:
             S[lin] = (Qt[lin] - self.input_centre_[lin, None]) / self.input_range_[lin, None]
@@ -411,7 +412,7 @@ class PiSigma(Compensator):
         atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
-    def load(cls, path) -> "PiSigma":
+    def load(cls, path) -> PiSigma:
         """Read networks written by :meth:`save`."""
         data = json.loads(Path(path).read_text())
         if data.get("format") != FORMAT:
@@ -419,7 +420,7 @@ class PiSigma(Compensator):
         return cls.from_dict(data)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "PiSigma":
+    def from_dict(cls, data: dict) -> PiSigma:
         """Networks from the dict of :meth:`to_dict`, every key checked.
 
         Raises
@@ -429,7 +430,7 @@ class PiSigma(Compensator):
             finite, or (scales) not positive.
         """
         if not isinstance(data, dict):
-            raise ValueError("the network must be a JSON object")
+            raise ValueError("the network must be a JSON object")  # noqa: TRY004 (a malformed file, as every key check)
         hp = data.get("hyper_parameters")
         known = {"hidden", "training", "epochs", "learning_rate", "seed", "ridge"}
         if not isinstance(hp, dict) or set(hp) - known:

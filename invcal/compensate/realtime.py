@@ -314,7 +314,7 @@ def _expression(comp, T, q0, M, measured, steps):
         return _hopfield(comp, T, q0)
     if isinstance(comp, PiSigma):
         return _pisigma(comp, q0)
-    if isinstance(comp, PolynomialCompensator):
+    if isinstance(comp, PolynomialCompensator) and getattr(comp, "inputs", "sin") == "sin":
         return _polynomial(comp, q0)
     raise TypeError(f"no real-time form for {type(comp).__name__}")
 
@@ -327,7 +327,9 @@ def _joints(comp) -> int:
         return _joints(comp.model_compensator)
     if isinstance(comp, PiSigma):
         return comp.input_mean_.size
-    return comp.n_
+    if isinstance(comp, PolynomialCompensator):
+        return comp.n_
+    raise TypeError(f"no real-time form for {type(comp).__name__}")
 
 
 #: Status a successful pose carries, per batched compensator (as its ``compensate`` sets it).

@@ -26,6 +26,12 @@ measurements (:class:`TooFewMeasurementsError`). A joint that does not move
 in the data has the parameters only its motion would separate held at
 nominal too, and says so (``extra["unexcited"]``).
 
+With ``joint_regressors`` ``R`` ``(M, n, k)`` (:func:`identify`) row ``l``
+is predicted at joints ``q_l + R_l p`` and the ``k`` parameters ``p`` are
+identified with the errors in the same problem: a compliance per joint with
+``R_l`` the gravity torques (:mod:`invcal.compensate.compliance`), or any
+other joint error linear in known functions of the configuration.
+
 Three solvers:
 
 * :func:`identify` with ``method="ipopt"``: IPOPT through CasADi with exact
@@ -40,6 +46,7 @@ Three solvers:
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import signal
 import sys
@@ -58,8 +65,10 @@ from ..model.parameters import N_COLUMNS
 from ..model.pose import pose_error
 from ..model.robot import DHRobot
 from .identifiability import (
+    ANGLE_SCALE_RAD,
     LENGTH_SCALE_MM,
     RANK_TOL,
+    analyse,
     identifiability,
     parameter_scales,
     select_free,
@@ -171,6 +180,12 @@ class IdentificationResult:
     frame_errors: np.ndarray = None  #: (12,) base and tool errors when identified, else None
     #: :class:`invcal.identify.identifiability.Identifiability` of the allowed parameters at the start (identify only)
     identifiability: object = None
+    #: With joint regressors (:func:`identify`'s ``joint_regressors``): their parameters' names, ``(k,)``
+    #: identified values (units of the names, e.g. rad per N m) and posterior standard deviations (NaN where
+    #: the posterior is singular); ``()`` and None otherwise
+    regressor_names: tuple = ()
+    regressor_values: np.ndarray = None
+    regressor_sd: np.ndarray = None
 
     def statistics(self) -> dict:
         """Mean / SD / max of position (mm) and orientation (deg) errors, before and after."""
@@ -274,20 +289,34 @@ class _Problem:
     measurement noise per coordinate), the Gaussian prior's rows in the same
     problem. ``hessian="gauss-newton"`` gives IPOPT ``Σ ρ'(s) Jᵀ Q J / M``
     plus the prior's diagonal instead of the exact second derivatives.
+
+    With ``regressors`` ``R`` ``(M, n, k)`` the row's model is evaluated at
+    ``q + R_row p`` (rad) instead of ``q``: ``p`` (k, in the regressors'
+    units) are free too, the last ``k`` variables of ``x``, scaled by
+    ``regressor_scale`` ``(k,)``; l2 loss and the exact Hessian only.
     """
 
     def __init__(self, model, q, T, w, free, frames=False, position_only=False, marker=None, prior_sd=None,
-                 noise_mm=None, loss="l2", loss_scale_mm=None, hessian="exact"):
+                 noise_mm=None, loss="l2", loss_scale_mm=None, hessian="exact", regressors=None,
+                 regressor_scale=None):
         self.model = model
         self.free = free
         self.frames = frames
         self.scale = parameter_scales(model, frames)[free]
         M = q.shape[0]
         n_err = len(model.error_names(frames))
+        k = 0 if regressors is None else int(regressors.shape[2])
+        if k and (loss != "l2" or hessian != "exact"):
+            raise ValueError("joint regressors need the l2 loss and the exact Hessian")
+        self.regressor_scale = np.asarray(regressor_scale, dtype=float).ravel() if k else np.zeros(0)
         qs = ca.SX.sym("q", model.n)
         Ts = ca.SX.sym("T", 4, 4)
         dks = ca.SX.sym("dk", n_err)
-        out = model.casadi_fk(frames)(qs, dks)
+        if k:  # the joints used: q + R p
+            Rs, ps = ca.SX.sym("R", model.n, k), ca.SX.sym("p", k)
+            out = model.casadi_fk(frames)(qs + ca.mtimes(Rs, ps), dks)
+        else:
+            out = model.casadi_fk(frames)(qs, dks)
         Tm, Pm = out if isinstance(out, tuple) else (out, None)
         K = len(model.marker_names) if marker is not None else 0
         sel = ca.SX.sym("sel", K)
@@ -302,18 +331,21 @@ class _Problem:
         rho = ca.Function("rho", [ss], [rho_expr, d_rho, ca.gradient(d_rho, ss)])
         sq = ca.dot(r, r)
         rho_s, rho_prime, rho_second = rho(sq)
-        inputs = [qs, Ts, dks, sel]
+        inputs = [qs, Ts, dks, sel] + ([Rs, ps] if k else [])
         cost = ca.Function("cost", inputs, [0.5 * rho_s])
-        x = ca.MX.sym("x", int(free.sum()))
+        x = ca.MX.sym("x", int(free.sum()) + k)
         select = np.zeros((n_err, int(free.sum())))
         select[np.flatnonzero(free), np.arange(int(free.sum()))] = self.scale
-        dk = ca.mtimes(ca.DM(select), x)
+        dk = ca.mtimes(ca.DM(select), x[: int(free.sum())] if k else x)
         T = np.where(np.isnan(T), 0.0, T) if position_only else T  # unread entries: keep NaN out of the graph
         onehot = np.zeros((K, M))
         if K:
             onehot[np.asarray(marker, dtype=int), np.arange(M)] = 1.0
         data = [ca.DM(q.T), ca.DM(np.hstack(list(T))), dk, ca.DM(onehot)]
-        f = cost.map("costs", "serial", M, [2], [0])(*data) / M
+        if k:  # R per row (n x k blocks side by side); p shared by every row, like dk
+            data += [ca.DM(np.hstack(list(np.asarray(regressors, dtype=float)))),
+                     ca.DM(self.regressor_scale) * x[int(free.sum()):]]
+        f = cost.map("costs", "serial", M, [2, 5] if k else [2], [0])(*data) / M
         self.prior_weight = None
         prior_diag = np.zeros(n_err)
         if prior_sd is not None:
@@ -347,8 +379,12 @@ class _Problem:
     def delta(self, x):
         """The full error vector of scaled free variables ``x``."""
         dk = np.zeros(self.free.size)
-        dk[self.free] = self.scale * np.asarray(x, dtype=float).ravel()
+        dk[self.free] = self.scale * np.asarray(x, dtype=float).ravel()[: self.scale.size]
         return dk
+
+    def regressor_values(self, x):
+        """``(k,)`` the regressors' parameters ``p`` of scaled variables ``x`` (empty without regressors)."""
+        return self.regressor_scale * np.asarray(x, dtype=float).ravel()[self.scale.size:]
 
 
 def _check_inputs(model, meas):
@@ -379,7 +415,7 @@ def _result(method, model, meas, w, free, delta, success, status, iterations, se
                                 message, extra, frame, info)
 
 
-def _checked(result, q, w, frames, marker=None):
+def _checked(result, q, w, frames, marker=None, columns=None):
     """Refuse a solution along which the chosen free parameters are not identifiable.
 
     A given free set may be rank deficient at the start (all 24 D-H errors of
@@ -388,17 +424,25 @@ def _checked(result, q, w, frames, marker=None):
     it is deficient the solver's answer is one point of a continuum: it is
     reported as ``"not identifiable"``, with the combinations, not as success.
     The free set's condition number there goes to ``extra["condition_number"]``.
+    ``columns`` (measured rows, k): the joint regressors' weighted columns
+    (:func:`regressor_columns`), judged together with the free errors.
     """
     try:
-        info = identifiability(result.robot, q, w, result.free, frames, marker)
+        if columns is None:
+            info = identifiability(result.robot, q, w, result.free, frames, marker)
+        else:
+            names = [nm for nm, f in zip(result.model.error_names(frames), result.free) if f]
+            A = np.hstack([_weighted_jacobian(result.robot, q, w, frames, marker, result.free), columns])
+            names += list(result.regressor_names)
+            info = analyse(A, names, q.shape[0], keep=np.ones(len(names), dtype=bool))
     except ValueError as exc:  # a free parameter with no effect at all at the solution
         info = None
         reason = str(exc)
     if info is not None:
         result.extra["condition_number"] = info.condition_number
-        if info.rank == int(result.free.sum()):
+        if info.rank == len(info.names):
             return result
-        reason = (f"rank {info.rank} of {int(result.free.sum())} at the solution: the measurements cannot "
+        reason = (f"rank {info.rank} of {len(info.names)} at the solution: the measurements cannot "
                   "separate " + "; ".join(info.null_space))
     result.message = f"solver: {result.status}; {reason}"
     result.success = False
@@ -515,10 +559,74 @@ def _warnings(result, start_tool, given_tool):
     return out
 
 
+def _joint_regressors(model, meas, R, names, loss, hessian, prior_sd, frames):
+    """Check :func:`identify`'s ``joint_regressors``: ``(R (M, n, k), names (k,), scales (k,))``.
+
+    A regressor's scale is the value of its parameter that moves the joints
+    by :data:`~invcal.identify.identifiability.ANGLE_SCALE_RAD` (1 mrad) RMS over the rows.
+    """
+    M, n = np.asarray(meas.q).shape
+    R = np.asarray(R, dtype=float)
+    if R.ndim != 3 or R.shape[:2] != (M, n) or R.shape[2] == 0:
+        raise IdentificationInputError(f"joint_regressors must have shape ({M}, {n}, k) with k >= 1, one (n, k) "
+                                       f"block per measurement row, got {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise IdentificationInputError("joint_regressors must be finite")
+    k = R.shape[2]
+    names = tuple(f"p{i + 1}" for i in range(k)) if names is None else tuple(str(nm) for nm in names)
+    if len(names) != k or len(set(names)) != k:
+        raise IdentificationInputError(f"regressor_names needs {k} distinct names, got {names}")
+    clash = sorted(set(names) & set(model.error_names(frames)))
+    if clash:
+        raise IdentificationInputError(f"regressor names {', '.join(clash)} are error names of the model")
+    refused = [what for what, bad in (("a SerialChain (only a DHRobot)", not isinstance(model, DHRobot)),
+                                      (f"the {loss} loss (only l2)", loss != "l2"),
+                                      (f"the {hessian} Hessian (only exact)", hessian != "exact"),
+                                      ("a prior (prior_sd)", prior_sd is not None)) if bad]
+    if refused:
+        raise IdentificationInputError(f"joint regressors are not supported with {'; '.join(refused)}")
+    size = np.sqrt(np.mean(np.sum(R**2, axis=1), axis=0))  # (k,) rad per unit p, RMS over the rows
+    if np.any(size == 0):
+        zero = [nm for nm, sz in zip(names, size) if sz == 0]
+        raise NotIdentifiableError(f"{_source(meas)}: the joint regressors of {', '.join(zero)} are zero in every "
+                                   "row: they move no joint")
+    return R, names, ANGLE_SCALE_RAD / size
+
+
+def regressor_columns(robot, q, R, w, frames=False) -> np.ndarray:
+    """``(rows, k)`` weighted derivative of the predicted end frame with respect to the regressors' ``p``.
+
+    Row ``l`` is predicted at joints ``q_l + R_l p``, so the derivative is
+    ``Q^(1/2) G_θ(q_l) R_l``, ``G_θ`` ``(6, n)`` the identification
+    Jacobian's ``Δθ`` columns (each adds to its joint value, so it is the
+    derivative with respect to that joint, base and tool frames included);
+    measured rows only (``w > 0``), stacked as
+    :func:`invcal.identify.identifiability.weighted_stack`.
+
+    Parameters
+    ----------
+    robot : DHRobot
+        The model (the identified one), evaluated at ``q``.
+    q : ndarray, shape (M, n)
+        The joints used, ``q + R p`` (rad).
+    R : ndarray, shape (M, n, k)
+    w : ndarray, shape (6,)
+        Diagonal of ``Q`` (1/mm² units as :class:`PoseWeights`).
+    frames : bool
+        Whether ``robot``'s base and tool frames are part of the model.
+    """
+    names = robot.error_names(frames)
+    theta = [names.index(f"dtheta{j + 1}_rad") for j in range(robot.n)]
+    G = robot.identification_jacobian(q, frames=frames)[:, :, theta] @ np.asarray(R, dtype=float)  # (M, 6, k)
+    G = G * np.sqrt(np.asarray(w, dtype=float))[:, None]
+    return G[:, w > 0, :].reshape(-1, G.shape[-1])
+
+
 def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=None, method="ipopt",
              tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True,
              progress=None, choose=None, prior_sd=None, noise_mm=None, loss="l2", loss_scale_mm=None,
-             hessian="exact", estimate_prior=False) -> IdentificationResult:
+             hessian="exact", estimate_prior=False, joint_regressors=None,
+             regressor_names=None) -> IdentificationResult:
     """Identify the D-H errors of ``model`` (and with ``frames`` its base and tool) from measurements.
 
     Parameters
@@ -587,13 +695,28 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         :func:`_evidence`, with the noise), so that a prior of the wrong size
         neither overrides nor under-steadies the data; ``False``: the SDs as
         given.
+    joint_regressors : array_like, shape (M, n, k), optional
+        Extra parameters ``p`` (k) identified with the errors, in the same
+        problem: row ``l`` of the measurements is predicted at the joints
+        ``q_l + R_l p`` (rad) instead of ``q_l``, ``R_l`` its ``(n, k)``
+        block (numbers, e.g. gravity torques for joint compliances in rad
+        per N m). Each ``p_i``'s variable scale moves the joints by 1 mrad
+        RMS over the rows. Needs a :class:`~invcal.DHRobot`, the l2 loss,
+        the exact Hessian and no prior (refused otherwise).
+    regressor_names : sequence of str, optional
+        One name per regressor, its unit in it (``"c2_rad_per_Nm"``);
+        default ``p1``, ``p2``, ...
 
     Returns
     -------
     IdentificationResult
         ``model`` is the start (after registration); ``extra`` holds the
         registration, the tool kind, the parameters left out and why, the
-        free set's condition number and the warnings.
+        free set's condition number and the warnings. With joint regressors,
+        ``regressor_names``, ``regressor_values`` and ``regressor_sd`` hold
+        ``p``, ``residuals`` and ``objective`` are those at ``q + R p``
+        (``residuals_before`` at ``q``, ``p = 0``) and the condition number
+        and posterior cover the errors and ``p`` together.
 
     Raises
     ------
@@ -613,6 +736,11 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         raise IdentificationInputError(f"unknown loss {loss!r} ({', '.join(LOSSES)})")
     if hessian not in HESSIANS:
         raise IdentificationInputError(f"unknown hessian {hessian!r} ({', '.join(HESSIANS)})")
+    regressors = None
+    if joint_regressors is not None:
+        regressors, regressor_names, regressor_scale = _joint_regressors(
+            model, meas, joint_regressors, regressor_names, loss=loss, hessian=hessian, prior_sd=prior_sd,
+            frames=frames)
     names_meas = tuple(dict.fromkeys(getattr(meas, "marker", ()) or ()))
     if names_meas:
         if not hasattr(model, "with_markers"):
@@ -721,18 +849,20 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         what = ("kinematic errors, base and markers" if marker is not None else
                 "kinematic errors, base and tool" if frames else "kinematic errors")
         extras = "".join([(", with a prior" + (" (its scale estimated)" if estimate_prior else ""))
-                          if prior_sd is not None else "", f", {loss} loss" if loss != "l2" else ""])
+                          if prior_sd is not None else "", f", {loss} loss" if loss != "l2" else "",
+                          f", {len(regressor_names)} joint regressors" if regressors is not None else ""])
         progress(f"identifying {what} ({int(free.sum())} parameters, {len(extra['dropped'])} held at nominal{extras})"
                  f" from {M} {'poses' if measured_orientation else 'positions (position-only)'} ({method}) ...")
     model = start
     settings = {"method": method, "tol": tol, "max_iter": max_iter, "hessian": hessian}
-    x0 = np.zeros(int(free.sum()))
+    x0 = np.zeros(int(free.sum()) + (0 if regressors is None else len(regressor_names)))
     seconds = 0.0
     iterations = 0
+    reg = {} if regressors is None else {"regressors": regressors, "regressor_scale": regressor_scale}
 
     def solve(noise, scale, x_start, sd):
         problem = _Problem(start, q, T, w, free, frames, position_only, marker, sd, noise, loss if scale else "l2",
-                           scale, hessian)
+                           scale, hessian, **reg)
         out = _solve(problem, x_start, **settings)
         return problem, out
 
@@ -805,11 +935,22 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     extra.update(out["extra"])
     result = _result(method, model, meas, w, free, problem.delta(out["x"]), out["success"], out["status"],
                      iterations, seconds, extra=extra)
+    columns, q_used = None, q
+    if regressors is not None:  # the fit is at the joints q + R p
+        p = problem.regressor_values(out["x"])
+        q_used = q + regressors @ p
+        result.regressor_names, result.regressor_values = tuple(regressor_names), p
+        result.residuals = residuals_of(result.robot, dataclasses.replace(meas, q=q_used), position_only)
+        result.objective = _objective(result.residuals, w)
+        columns = regressor_columns(result.robot, q_used, regressors, w, frames)
     # the data must determine the free set at the solution, prior or not: a prior steadies what they determine
     # poorly, it never stands in for measurements that cannot tell parameters apart
-    result = _checked(result, q, w, frames, marker)
+    result = _checked(result, q_used, w, frames, marker, columns)
     row_weights = _row_weights(result.residuals, w, loss, scale)
-    result.extra["posterior"] = posterior(result, q, w, frames, marker, used_sd, noise, row_weights)
+    result.extra["posterior"] = posterior(result, q_used, w, frames, marker, used_sd, noise, row_weights, columns)
+    if regressors is not None:
+        sd = result.extra["posterior"]["sd"]
+        result.regressor_sd = np.array([sd.get(nm, np.nan) for nm in result.regressor_names])
     if robust:
         result.extra["outliers"] = [int(i) for i in np.flatnonzero(_row_norms(result.residuals, w)
                                                                    > OUTLIER_FACTOR * scale)]
@@ -906,20 +1047,27 @@ def _weighted_jacobian(robot, q, w, frames, marker, free):
     return A[rows][:, free]
 
 
-def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None) -> dict:
+def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None, columns=None) -> dict:
     """Standard deviations and strong correlations of the free errors (posterior covariance, Gauss-Newton).
 
     ``C = σ² (Jᵀ J + σ² Λ)⁻¹`` at the identified model, ``J`` the weighted
     identification Jacobian of the free errors (the outlying rows of a
     robust fit left out: ``row_weights`` 0), ``Λ`` the prior precision (``1/σ_j²``; zero without a prior), ``σ``
     the noise (the given or estimated one; without a prior the weighted
-    residual RMS per coordinate over the degrees of freedom left).
+    residual RMS per coordinate over the degrees of freedom left). With
+    ``columns`` (measured rows, k; :func:`regressor_columns`) the joint
+    regressors' parameters ``result.regressor_names`` join the free errors
+    (no prior on them); ``q`` is then the joints used, ``q + R p``.
     """
     free = result.free
     names = [nm for nm, f in zip(result.model.error_names(frames), free) if f]
     used = w > 0
     root = np.sqrt(np.ones(len(result.residuals)) if row_weights is None else np.asarray(row_weights, float))
-    A = _weighted_jacobian(result.robot, q, w, frames, marker, free) * np.repeat(root, int(used.sum()))[:, None]
+    A = _weighted_jacobian(result.robot, q, w, frames, marker, free)
+    if columns is not None:
+        A = np.hstack([A, columns])
+        names = names + list(result.regressor_names)
+    A = A * np.repeat(root, int(used.sum()))[:, None]
     JtJ = A.T @ A
     r = np.nan_to_num(result.residuals[:, used]) * np.sqrt(w[used]) * root[:, None]
     if noise_mm is None:
@@ -928,7 +1076,7 @@ def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None
     lam = np.zeros(len(names))
     if prior_sd is not None:
         sd = np.asarray(prior_sd, dtype=float)[free]
-        lam = np.where(np.isfinite(sd), 1.0 / sd**2, 0.0)
+        lam[: sd.size] = np.where(np.isfinite(sd), 1.0 / sd**2, 0.0)
     H = JtJ / noise_mm**2 + np.diag(lam)
     try:
         C = np.linalg.inv(H)

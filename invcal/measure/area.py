@@ -35,7 +35,7 @@ fixes it:
 from __future__ import annotations
 
 import itertools
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -141,11 +141,26 @@ class CalibrationArea:
 
 @dataclass(frozen=True)
 class Subsets:
-    """Indices into the grid: the paper's random subsets."""
+    """Indices into a data set's poses: identification, training, test (and, in the studies, validation).
+
+    ``validation`` and the off-grid groups are empty for the paper's subsets
+    (:func:`paper_subsets`); :func:`invcal.measure.datasets.study_dataset`
+    fills them, every set disjoint from the others.
+    """
 
     identification: np.ndarray
     training: np.ndarray
     test: np.ndarray
+    validation: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    #: Poses drawn within the grid's span (not grid poses): validation and test off the grid.
+    validation_offgrid: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    test_offgrid: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    def sets(self) -> dict:
+        """``{set name: indices}`` of the four sets, the off-grid poses joined to their set."""
+        return {"identification": self.identification, "training": self.training,
+                "validation": np.concatenate([self.validation, self.validation_offgrid]),
+                "test": np.concatenate([self.test, self.test_offgrid])}
 
 
 def paper_subsets(rng: np.random.Generator, total: int, identification=120, training=144, test=100,

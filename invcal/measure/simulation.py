@@ -29,12 +29,17 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from ..model.gravity import (
+    GRAVITY_DIRECTION,
+    GRAVITY_MPS2,
+    PUMA560_BODIES,
+    LumpedBodies,
+    gravity_torque,
+)
 from ..model.puma560 import TABLE2_ERRORS, puma560
 from ..model.robot import DHRobot
 from ..model.rotations import matrix_from_rotvec
 from .measurements import Measurements
-
-GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])  # base z0 points up (joint 1 axis, floor mount)
 
 
 def _tuple(values):
@@ -56,16 +61,16 @@ class SimulationConfig:
     #: :mod:`invcal.model.parameters` (mm, rad). Default: Table 2.
     geometric_errors: tuple = tuple(map(_tuple, TABLE2_ERRORS))
     #: Gravitational acceleration (m/s²), acting along ``-z0``.
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = GRAVITY_MPS2
     #: Lumped bodies: mass (kg), the 1-based link whose frame carries it, and
-    #: its centre of mass in that frame (mm). Puma 560 masses from Armstrong,
-    #: Khatib & Burdick (1986): upper arm 17.4 kg with its centre 68 mm from
-    #: the shoulder axis, forearm 4.8 kg 70 mm beyond the elbow, wrist links
-    #: 1.25 kg at the wrist centre; plus a 2 kg steel measuring cube 50 mm
-    #: beyond the flange.
-    body_masses_kg: tuple = (17.4, 4.8, 1.25, 2.0)
-    body_links: tuple = (2, 3, 4, 6)
-    body_com_mm: tuple = ((-363.8, 0.0, 0.0), (0.0, 0.0, 70.0), (0.0, 0.0, 0.0), (0.0, 0.0, 50.0))
+    #: its centre of mass in that frame (mm). Default: the Puma 560's
+    #: (:data:`invcal.model.gravity.PUMA560_BODIES`, from Armstrong, Khatib &
+    #: Burdick 1986: upper arm 17.4 kg with its centre 68 mm from the shoulder
+    #: axis, forearm 4.8 kg 70 mm beyond the elbow, wrist links 1.25 kg at the
+    #: wrist centre; plus a 2 kg steel measuring cube 50 mm beyond the flange).
+    body_masses_kg: tuple = PUMA560_BODIES.masses_kg
+    body_links: tuple = PUMA560_BODIES.links
+    body_com_mm: tuple = PUMA560_BODIES.com_mm
     #: Joint stiffness (N m / rad); ``inf`` = rigid. Joints 2 and 3 carry the
     #: arm against gravity (up to about 50 N m on joint 2 in the calibration
     #: area); 20 and 15 kN m/rad are those of a gear-train joint of this size
@@ -209,30 +214,23 @@ class SimulatedRobot:
             f"{self.nominal.name}_true_geometric"
         )
         self._stiffness = np.array(c.joint_stiffness_Nm_per_rad, dtype=float)
-        self._mass = np.array(c.body_masses_kg, dtype=float)
-        self._link = np.array(c.body_links, dtype=int)
-        self._com = np.array(c.body_com_mm, dtype=float).reshape(-1, 3)
-        if not (len(self._mass) == len(self._link) == len(self._com)):
+        links = np.array(c.body_links, dtype=int)
+        com = np.array(c.body_com_mm, dtype=float).reshape(-1, 3)
+        if not (len(c.body_masses_kg) == len(links) == len(com)):
             raise ValueError("body_masses_kg, body_links and body_com_mm need one entry per body")
-        if np.any((self._link < 1) | (self._link > n)):
+        if np.any((links < 1) | (links > n)):
             raise ValueError(f"body_links must be between 1 and {n}")
+        #: The lumped bodies whose gravity torque bends joints of finite stiffness.
+        self.bodies = LumpedBodies(c.body_masses_kg, c.body_links, com)
 
     # ---------------------------------------------------------- joint effects
     def gravity_torque(self, q) -> np.ndarray:
-        """Gravity torque on each joint (N m), ``(..., n)``, about ``+z_{j-1}``."""
-        q = np.asarray(q, dtype=float)
-        F = self.geometric.frames(q)  # (..., n+1, 4, 4)
-        tau = np.zeros(q.shape)
-        if not np.any(self._mass):
-            return tau
-        force = self.config.gravity_mps2 * GRAVITY_DIRECTION  # per kg, N/kg
-        for m, link, com in zip(self._mass, self._link, self._com):
-            c = F[..., link, :3, :3] @ com + F[..., link, :3, 3]  # body centre, base frame, mm
-            for j in range(link):  # joints 1..link move this body
-                axis, origin = F[..., j, :3, 2], F[..., j, :3, 3]
-                moment = np.cross((c - origin) * 1e-3, m * force)  # N m
-                tau[..., j] += np.sum(moment * axis, axis=-1)
-        return tau
+        """Gravity torque on each joint (N m), ``(..., n)``, about ``+z_{j-1}``, of the true geometry.
+
+        :func:`invcal.model.gravity.gravity_torque` of :attr:`geometric` and
+        the configured bodies, gravity ``gravity_mps2`` along ``-z0``.
+        """
+        return gravity_torque(self.geometric, q, self.bodies, self.config.gravity_mps2, GRAVITY_DIRECTION)
 
     def joint_deviation(self, q) -> np.ndarray:
         """Actual minus commanded joint values (rad), noise-free, ``(..., n)``."""

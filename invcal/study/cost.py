@@ -26,12 +26,13 @@ from ..measure.paths import CYCLE_S
 from ..timing import median_seconds
 from . import pipeline
 from .common import write_record, write_rows
+from .tuning import run_tuned
 
 PAPER_OPERATIONS = {"pisigma": 600, "pisigma_lms": 600, "newton_raphson": 1440}
 
 
 def compute(out, seed, quick=False):
-    cal = pipeline.run(seed, quick)
+    cal = run_tuned(out, seed, quick)
     test = cal.data.subsets.test
     singles = test[: 5 if quick else 20]
     repeats = 3 if quick else 7
@@ -39,11 +40,23 @@ def compute(out, seed, quick=False):
     for method in pipeline.METHODS:
         if method == "before":
             continue
-        batch = median_seconds(lambda: cal.compensate(method, test), repeats) / test.size
-        single = median_seconds(lambda: [cal.compensate(method, np.array([i])) for i in singles], repeats) / singles.size
-        fast = RealtimeCompensator(cal.compensators[method])
+        # the optimisation is timed on its fast engine (batched LM); IPOPT's row is below
+        comp = cal.fast_optimisation if method == "optimisation" else cal.compensators[method]
+        measured = method in pipeline.MEASUREMENT_METHODS
+
+        def batched(index, comp=comp, measured=measured):
+            T, q0 = cal.data.desired[index], cal.data.q_nominal[index]
+            return comp.compensate(T, q0, cal.data.measurements.T[index]) if measured else comp.compensate(T, q0)
+
+        batch = median_seconds(lambda f=batched: f(test), repeats) / test.size
+        single = median_seconds(lambda f=batched: [f(np.array([i])) for i in singles], repeats) / singles.size
+        try:
+            fast = RealtimeCompensator(comp)
+        except TypeError:  # no real-time form (the scikit-learn and compliance baselines)
+            fast = None
         args = [(cal.data.desired[i], cal.data.q_nominal[i], cal.data.measurements.T[i]) for i in singles]
-        realtime = median_seconds(lambda: [fast(*a) for a in args], repeats) / singles.size
+        realtime = (median_seconds(lambda f=fast: [f(*a) for a in args], repeats) / singles.size
+                    if fast is not None else float("nan"))
         for mode, seconds in (("batch", batch), ("single_pose", single), ("realtime", realtime)):
             rows.append({"method": method, "mode": mode, "us_per_point": 1e6 * seconds,
                          "cycle_fraction": seconds / CYCLE_S,

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from . import pipeline
 from .common import write_record, write_rows
+from .tuning import run_tuned
 from .plotting import figure, legend_below, save
 
 #: The paper's target: the joint transducers' resolution (deg).
@@ -18,7 +18,7 @@ TRANSDUCER_RESOLUTION_DEG = 0.1
 
 
 def compute(out, seed, quick=False):
-    cal = pipeline.run(seed, quick)
+    cal = run_tuned(out, seed, quick)
     rows = []
     for training, name in (("lms", "pisigma_lms"), ("lm", "pisigma")):
         curve = cal.compensators[name].learning_curve_

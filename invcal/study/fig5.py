@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 
 from ..evaluate.accuracy import evaluate
-from . import pipeline
 from .common import write_record, write_rows
+from .tuning import run_tuned
 from .plotting import COLOURS, figure, legend_below, save
 
 SHOWN = ("before", "pisigma_lms", "pisigma", "optimisation")
@@ -20,7 +20,7 @@ LABELS = {"before": "before compensation", "pisigma_lms": "after the network (pa
 
 
 def compute(out, seed, quick=False):
-    cal = pipeline.run(seed, quick)
+    cal = run_tuned(out, seed, quick)
     test = cal.data.subsets.test
     rows = []
     for method in SHOWN:

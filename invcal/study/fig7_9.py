@@ -9,8 +9,9 @@ Table 2) against the nominal one; one iteration of each method:
   ``correction_too_large``; marked in the CSV);
 * the Hopfield network with the paper's settings (Q = I, Λ = 0, μ = 1e6),
   run for one 25 ms control cycle and to its stable state;
-* the Hopfield network with a tuned regularisation ``Λ = 0.01 I`` (stable
-  state);
+* the Hopfield network with a tuned regularisation ``Λ = λ I`` (stable
+  state; ``λ`` chosen by ``studies/tuning.py`` on validation paths of the
+  tuning robots, read from ``tuning.csv``);
 * optimisation (the identified model's inverse kinematics; within about 2°
   of the singularity the exact solution lies 1-2 rad away and the solver
   does not reach it in 500 iterations, which the status records).
@@ -35,15 +36,19 @@ from ..model.puma560 import puma560, puma560_actual
 from .common import write_record, write_rows
 from .pipeline import PAPER_HOPFIELD
 from .plotting import COLOURS, figure, save
+from .tuning import read_tuned
 
-TUNED_LAMBDA = 0.01
-METHODS = {
-    "newton_raphson": "Newton-Raphson",
-    "hopfield_25ms": "Hopfield, paper's settings, one 25 ms cycle",
-    "hopfield": "Hopfield, paper's settings, stable state",
-    "hopfield_tuned": f"Hopfield, Λ = {TUNED_LAMBDA:g} I, stable state",
-    "optimisation": "optimisation",
-}
+
+def method_labels(tuned_lambda) -> dict:
+    """Legend label per method; ``tuned_lambda`` the Λ of ``hopfield_tuned`` (``tuning.csv``)."""
+    return {
+        "newton_raphson": "Newton-Raphson",
+        "hopfield_25ms": "Hopfield, paper's settings, one 25 ms cycle",
+        "hopfield": "Hopfield, paper's settings, stable state",
+        "hopfield_tuned": f"Hopfield, Λ = {tuned_lambda:g} I (tuned), stable state",
+        "optimisation": "optimisation",
+    }
+
 STYLES = {"newton_raphson": dict(color=COLOURS["newton_raphson"], ls="-.", lw=1.8, zorder=4, marker="o", ms=2.5,
                                   markevery=10),
           "hopfield_25ms": dict(color=COLOURS["hopfield"], ls="--"),
@@ -53,6 +58,7 @@ STYLES = {"newton_raphson": dict(color=COLOURS["newton_raphson"], ls="-.", lw=1.
 
 
 def compute(out, seed, quick=False):
+    tuned_lambda = read_tuned(out).hopfield_lambda
     nominal, actual = puma560(), puma560_actual()
     q0 = singular_path(81 if quick else 201)
     T = nominal.fk(q0)
@@ -60,7 +66,7 @@ def compute(out, seed, quick=False):
         "newton_raphson": NewtonRaphson(nominal, actual, iterations=1),
         "hopfield_25ms": Hopfield(nominal, actual, settle_s=CYCLE_S, **PAPER_HOPFIELD),
         "hopfield": Hopfield(nominal, actual, **PAPER_HOPFIELD),
-        "hopfield_tuned": Hopfield(nominal, actual, Q=PAPER_HOPFIELD["Q"], Lam=TUNED_LAMBDA, mu=PAPER_HOPFIELD["mu"]),
+        "hopfield_tuned": Hopfield(nominal, actual, Q=PAPER_HOPFIELD["Q"], Lam=tuned_lambda, mu=PAPER_HOPFIELD["mu"]),
         # near θ5 = 0 the exact solution lies 1-2 rad away: give the solver the iterations to get there
         "optimisation": KinematicCalibration(actual, max_iter=500),
     }
@@ -77,8 +83,8 @@ def compute(out, seed, quick=False):
                          "status": str(res.status[k])})
     return [write_rows(out / "fig7_9.csv", rows),
             write_record(out, "fig7_9", seed, {"quick": quick, "points": int(q0.shape[0]), "hopfield": PAPER_HOPFIELD,
-                                               "tuned_lambda": TUNED_LAMBDA, "cycle_s": CYCLE_S,
-                                               "methods": METHODS})]
+                                               "tuned_lambda": tuned_lambda, "cycle_s": CYCLE_S,
+                                               "methods": method_labels(tuned_lambda)})]
 
 
 def plot(out):
@@ -91,7 +97,10 @@ def plot(out):
     """
     from matplotlib.lines import Line2D
 
+    import json
+
     df = pd.read_csv(out / "fig7_9.csv")
+    labels_m = method_labels(json.loads((out / "fig7_9.json").read_text())["config"]["tuned_lambda"])
     written = []
     # below these floors the errors are rounding (optimisation solves to 1e-9 mm); above the
     # ceiling only Newton-Raphson's step at the singular point itself (~1e16 rad)
@@ -105,7 +114,7 @@ def plot(out):
             before = df[df.method == "before"]
             ax.plot(before.theta5_rad, before[column], color=COLOURS["before"], label="before compensation")
         any_failed = any_floor = any_ceiling = False
-        for method, label_m in METHODS.items():
+        for method, label_m in labels_m.items():
             part = df[df.method == method]
             raw = part[column].where(np.isfinite(part[column]))
             values = raw.clip(low, high)

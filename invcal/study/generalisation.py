@@ -67,7 +67,6 @@ from importlib import resources
 
 import numpy as np
 import pandas as pd
-import scipy.stats
 from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
 from ..fileio import atomic_write_text
@@ -77,6 +76,7 @@ from ..measure.measurements import Measurements, joint_column_names
 from ..model.urdf_import import chain_from_urdf
 from .common import write_record, write_rows
 from .plotting import figure, save
+from .stats import t_interval
 
 URDF = "mobile_manipulator.urdf"
 TIP_LINK = "arm_7_link"
@@ -305,16 +305,6 @@ def validation_scores(val):
     ``out_of_range`` of the held-out RMS (mm), the criterion that chooses the prior."""
     part = val[val.group.isin(("new", "out_of_range"))]
     return part.groupby(["prior_mm", "prior_deg"], sort=False)["position_rms_mm"].mean()
-
-
-def t_interval(values, level=0.95):
-    """``(mean, low, high)`` of the t-interval of the mean (NaN bounds for fewer than 2 values)."""
-    v = np.asarray(values, dtype=float)
-    m = float(v.mean())
-    if v.size < 2:
-        return m, float("nan"), float("nan")
-    h = float(scipy.stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
-    return m, m - h, m + h
 
 
 #: Paired comparisons ``(variant, baseline, marker)``: every pair of fits on all markers, and 1 vs 4 markers on m1.

@@ -9,7 +9,9 @@ import numpy as np
 import pandas as pd
 
 from ..fileio import atomic_write_text
-from .table3 import DESCRIPTIONS, OFFGRID_POSES, PAPER_TABLE3
+from .explain import check_lines, explanation_lines
+from .report_seeds import crosscheck_lines, protocol_lines, seeds_lines, tuning_lines
+from .table3 import PAPER_TABLE3
 from .table4 import PAPER_TABLE4
 
 
@@ -76,9 +78,10 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
     f6 = pd.read_csv(out / "fig6_trajectory.csv")
     f6t = pd.read_csv(out / "fig6_timing.csv").set_index("mode")
     f79 = pd.read_csv(out / "fig7_9.csv")
+    f79_lambda = json.loads((out / "fig7_9.json").read_text())["config"]["tuned_lambda"]
     cost = pd.read_csv(out / "cost.csv")
     sim = json.loads((out / "table3.json").read_text())["config"]
-    offgrid_count = sim.get("offgrid_poses", OFFGRID_POSES)
+    offgrid_count = sim["offgrid_poses"]
 
     def ident(run, points, phase, metric="position_mm"):
         row = t2r[(t2r.run == run) & (t2r.points == points) & (t2r.phase == phase) & (t2r.metric == metric)]
@@ -153,8 +156,12 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         " Cardan angles about the centre flange frame), 3 x 4 x 3 x 2 x 2 x 2 = 288 poses at cell centres, around"
         " the nominal pose at q = (25, -170, -10, 90, -68, 175)°, RIGHT-ABOVE-UP. The paper does not say where its"
         " area was; this centre keeps every pose 9° inside the joint limits and 54° from the wrist singularity."
-        " Subsets as the paper's: 120 random poses identify, 144 train, 100 test (drawn from the 144 not trained"
-        " on; the paper drew them from all 288).",
+        "",
+        *protocol_lines(out),
+        "",
+        "## Hyper-parameters, tuned apart from the reported seeds",
+        "",
+        *tuning_lines(out),
         "",
         "## Table 2 and section 2.1: identification",
         "",
@@ -196,55 +203,28 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "",
         table3_md,
         "",
-        "Methods: " + "; ".join(f"`{k}`: {v}" for k, v in DESCRIPTIONS.items()) + ".",
+        "Methods: " + "; ".join(f"`{k}`: {v}" for k, v in sim["methods"].items()) + ".",
         "",
-        "Checks: 'before' within 15 % of the paper's 4.37 mm: "
-        f"{'yes' if abs(pos('before') / 4.3707 - 1) <= 0.15 else 'NO'} ({pos('before') / 4.3707 - 1:+.0%});"
-        f" optimisation 0.01 mm or better: {'yes' if pos('optimisation') <= 0.01 else 'NO'};"
-        f" pi-sigma better than the paper's 0.647 mm: {'yes' if pos('pisigma') < 0.6474 else 'NO'};"
-        f" hybrid better than pi-sigma: {'yes' if pos('hybrid') < pos('pisigma') else 'NO'}.",
+        check_lines(out),
         "",
-        "Differences and causes:",
+        "Differences from the paper and their causes, each from a run (`explain.csv`, `invcal/study/explain.py`):",
         "",
-        f"- **before** ({pos('before'):.2f} mm, {ori('before'):.2f}°; paper 4.37 mm, 2.58°): the simulation's"
-        " magnitudes were chosen to come close (see above). Our SD is larger"
-        f" ({pos('before', 'sd'):.2f} vs 0.88 mm) because the paper's area is wide in orientation and its errors"
-        " vary across it.",
-        f"- **kinematic calibration** ({pos('kinematic_calibration'):.2f} mm, {ori('kinematic_calibration'):.2f}°;"
-        " paper 0.71 mm, 1.10°): the residual is what D-H cannot represent. Its orientation error stays near a"
-        " degree in both, from the misaligned measuring cube, which no D-H parameter of link 6 can absorb (a"
-        " rotation about the flange's y axis).",
-        f"- **optimisation** ({pos('optimisation'):.4f} mm; paper 0.0021 mm): one measurement at q0 anchors the"
-        " model; what remains is that measurement's noise and how the error changes over the few mrad of"
-        " correction. The paper evaluated on its model, we on the simulated robot. Our orientation is better"
-        f" ({ori('optimisation'):.4f}° vs 0.119°): the paper's Q = I in mm and rad weighs orientation ~1e6 times"
-        " less, so its optimiser stopped before the orientation had converged.",
-        f"- **pi-sigma, the paper's LMS** ({pos('pisigma_lms'):.2f} mm; paper 0.65 mm): worse. In our area joints 4"
-        " and 5 cross ±90°, where the paper's encoding sin(q) is flat and two-to-one, so the networks cannot tell"
-        f" some poses apart (Fig. 4: the networks of joints {', '.join(str(j) for j in final_lms.index[final_lms > 0.1])}"
-        " stay above 0.1°). The paper's area is not given; one that keeps every joint away from ±90° would favour"
-        " the encoding.",
-        f"- **pi-sigma, stronger training** ({pos('pisigma'):.3f} mm, {ori('pisigma'):.3f}°): the same 252-weight"
-        " networks with the angles re-encoded one-to-one (sin((q - c)/2), standardised) and Levenberg-Marquardt:"
-        " better than the paper's network by a factor"
-        f" {0.6474 / pos('pisigma'):.1f}.",
-        f"- **Hopfield** and **Newton-Raphson** ({pos('hopfield'):.2f} and {pos('newton_raphson'):.2f} mm): both"
-        " invert the linearised error of the paper's identified model, so they inherit its accuracy, like"
-        " kinematic calibration; away from singularities the Hopfield stable state with Λ = 0 is the Newton step.",
-        f"- **hybrid** ({pos('hybrid'):.4f} mm, {ori('hybrid'):.4f}°), beyond the paper: our identified model (D-H +"
-        " base + tool frames) carries the geometry and a pi-sigma network learns only what it leaves: "
-        f"{pos('pisigma') / pos('hybrid'):.0f} times better than the network alone.",
-        f"- **polynomial** (order 6: {pos('polynomial'):.2f} mm; order 3: {pos('polynomial_order3'):.2f} mm):"
-        " Shamma & Whitney's least-squares polynomials, joints 1-3 and 4-6 fitted separately as they did. 84"
-        " coefficients per joint from 144 poses overfit at order 6, and the separation ignores that the wrist"
-        " corrections depend on the arm joints: the pi-sigma network's product form generalises far better.",
+        *explanation_lines(out)[:3],
+        f"- **optimisation** ({pos('optimisation'):.4f} mm, {ori('optimisation'):.4f}°; paper 0.0021 mm, 0.119°):"
+        " one measurement at q0 anchors the model; what remains is that measurement's noise and how the error"
+        " changes over the few mrad of correction. The paper evaluated on its model, we on the simulated robot;"
+        " its Q = I in mm and rad weighs orientation 1/500² as much as ours (L = 500 mm/rad).",
+        f"- **Hopfield** and **Newton-Raphson** ({pos('hopfield'):.3f} and {pos('newton_raphson'):.3f} mm, kinematic"
+        f" calibration {pos('kinematic_calibration'):.3f} mm): both invert the linearised error of the paper's"
+        " identified model; away from singularities the Hopfield stable state with Λ = 0 is the Newton step.",
+        "",
+        "The comparisons between methods are stated over the report seeds below, not from this one robot.",
         "",
         "### Off the grid",
         "",
-        "The test poses of Table 3, the paper's and ours, are poses of the calibration grid, whose three"
-        " orientation dimensions have two values each: every test pose shares all its coordinate values with"
-        f" training poses. On {offgrid_count} poses drawn uniformly within the grid's span instead"
-        " (`table3_offgrid.csv`), where a network has to interpolate:",
+        "The grid's three orientation dimensions have two values each, so a grid test pose shares all its"
+        f" coordinate values with training poses. On {offgrid_count} test poses drawn uniformly within the grid's"
+        " span instead (`table3_offgrid.csv`), a network has to interpolate:",
         "",
         "| method | grid test poses: position mean (mm) | off the grid | orientation (deg), grid | off the grid |",
         "|---|---|---|---|---|",
@@ -254,13 +234,13 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         for m in off.index.get_level_values(0).unique()
     ] + [
         "",
-        f"The unregularised network fitted exactly to the grid ({pos('pisigma'):.3f} mm on grid poses) gives"
-        f" {float(off.loc[('pisigma', 'position_mm')]['mean']):.3f} mm between them: nothing in 144 grid poses"
-        " constrains it there. Weight decay (`pisigma_ridge`) trades some accuracy on the grid for the same accuracy"
-        f" off it ({float(off.loc[('pisigma_ridge', 'position_mm')]['mean']):.3f} mm); the hybrid, whose network"
-        " learns only a small smooth remainder with 2 units and weight decay, keeps"
-        f" {float(off.loc[('hybrid', 'position_mm')]['mean']):.3f} mm off the grid. The model-based methods do"
-        " not care where the pose is. `invcal fit` therefore uses weight decay by default.",
+        "### Table 3 over several robots",
+        "",
+        *seeds_lines(out),
+        "",
+        "### The per-point optimisation: IPOPT, cross-checked",
+        "",
+        *crosscheck_lines(out),
         "",
         "## Table 4: the experimental evaluation, simulated",
         "",
@@ -279,6 +259,10 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
                      f"{_f(b['mean'], 3)} / {_f(b['sd'], 3)} / {_f(b['max'], 3)} |")
     lines += [
         "",
+        "Differences from the paper's Table 4, each from a run (`explain.csv`):",
+        "",
+        *explanation_lines(out)[3:],
+        "",
         *drift_lines(out),
         "",
         "## Fig. 4: learning curves",
@@ -287,8 +271,11 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "",
         "Final RMS training error (deg) per joint network: paper's LMS "
         + ", ".join(f"{v:.3f}" for v in final_lms) + "; stronger training " + ", ".join(f"{v:.4f}" for v in final_lm)
-        + ". The paper reports every network below 0.1°, the transducer resolution; the LMS networks of joints"
-        " whose inputs cross ±90° do not get there (see Table 3).",
+        + ". The paper reports every network below 0.1°, the transducer resolution; ours of joints "
+        + (", ".join(str(j) for j in final_lms.index[final_lms > 0.1]) or "none")
+        + " stay above it with LMS, "
+        + (", ".join(str(j) for j in final_lm.index[final_lm > 0.1]) or "none")
+        + " with the stronger training (what the LMS networks' errors cost: the `pisigma_lms` bullet under Table 3).",
         "",
         "## Fig. 5: errors per test pose",
         "",
@@ -329,7 +316,8 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         f" is invertible ({path_stat(near, 'hopfield', 'max_correction_rad'):.1f} rad), and with μ = 1e6 one 25 ms"
         f" cycle already takes it to {path_stat(near, 'hopfield_25ms', 'max_correction_rad'):.1f} rad; only its"
         " weakest mode, at the poses nearest θ5 = 0, is slower than the cycle."
-        " The stability the paper shows needs regularisation: with Λ = 0.01 I the corrections are at most"
+        f" The stability the paper shows needs regularisation: with Λ = {f79_lambda:g} I (chosen by the tuning"
+        " study on validation paths of the tuning robots) the corrections are at most"
         f" {path_stat(f79, 'hopfield_tuned', 'max_correction_rad'):.3f} rad and the position error at most"
         f" {path_stat(f79, 'hopfield_tuned', 'position_mm'):.3f} mm along the whole path, at the price of a larger"
         f" orientation error (up to {path_stat(f79, 'hopfield_tuned', 'orientation_deg'):.2f}°), the trade the paper"
@@ -344,8 +332,10 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
     ]
     paper_ops = {"pisigma": "600", "pisigma_lms": "600", "newton_raphson": "1440 (two iterations)"}
     for method in cost_b.index:
-        lines.append(f"| `{method}` | {paper_ops.get(method, '–')} | {cost_b[method]:.1f} | {cost_s[method]:.0f} |"
-                     f" {cost_r[method]:.1f} |")
+        label = f"`{method}` (batched LM)" if method == "optimisation" else f"`{method}`"
+        realtime = "no real-time form" if np.isnan(cost_r[method]) else f"{cost_r[method]:.1f}"
+        lines.append(f"| {label} | {paper_ops.get(method, '–')} | {cost_b[method]:.1f} | {cost_s[method]:.0f} |"
+                     f" {realtime} |")
     lines += [
         f"| `optimisation_ipopt` (IPOPT per pose) | – | – | {cost_s['optimisation_ipopt']:.0f} | – |",
         "",

@@ -10,15 +10,21 @@ import time
 from pathlib import Path
 
 from ..provenance import run_record, write_json
-from . import cost, fig4, fig5, fig6, fig7_9, generalisation, table2, table3, table4
+from . import cost, explain, fig4, fig5, fig6, fig7_9, generalisation, table2, table3, table3_seeds, table4
 from .report import write_report
+from .tuning import read_tuned
 
-STUDIES = (("table2", table2), ("table3", table3), ("table4", table4), ("fig4", fig4), ("fig5", fig5),
-           ("fig6", fig6), ("fig7_9", fig7_9), ("cost", cost), ("generalisation", generalisation))
+STUDIES = (("table2", table2), ("table3", table3), ("table3_seeds", table3_seeds), ("table4", table4),
+           ("explain", explain), ("fig4", fig4), ("fig5", fig5), ("fig6", fig6), ("fig7_9", fig7_9), ("cost", cost),
+           ("generalisation", generalisation))
 
 
-def reproduce(out="results", seed=1996, quick=False, stream=None) -> list:
+def reproduce(out="results", seed=1996, quick=False, stream=None, tuning=None) -> list:
     """Run every study into ``out``, with a progress line per study; returns the files written.
+
+    ``tuning``: the ``tuning.csv`` whose chosen hyper-parameters the studies use (default
+    ``<out>/tuning.csv``, written by ``studies/tuning.py``); it is read first, so a missing or bad
+    file stops the run before any work, and copied beside the results.
 
     The files are built in a temporary sibling folder and moved into ``out``
     only when every study has finished, so an interrupted or failed run
@@ -27,11 +33,14 @@ def reproduce(out="results", seed=1996, quick=False, stream=None) -> list:
     """
     stream = sys.stderr if stream is None else stream
     out = Path(out)
+    tuning = out / "tuning.csv" if tuning is None else Path(tuning)
+    read_tuned(tuning)  # refuse a missing or bad file before any work
     out.parent.mkdir(parents=True, exist_ok=True)
     build = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     try:
         try:
-            written = _run_all(build, seed, quick, stream, out)
+            shutil.copyfile(tuning, build / "tuning.csv")
+            written = [build / "tuning.csv"] + _run_all(build, seed, quick, stream, out)
         except BaseException:
             print(file=stream, flush=True)  # end the progress line before the error or interruption
             raise

@@ -33,8 +33,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..measure.simulation import SimulatedRobot
-from . import pipeline
 from .common import summary_rows, write_record, write_rows
+from .tuning import run_tuned
 
 REPEATABILITY_SIGMA_RAD = 1.5e-5
 #: The drift sizes of the sweep (mm); ``DRIFT_POSITION_MM`` is 1.2 mm long.
@@ -68,7 +68,7 @@ def spread_poses(offsets, count):
 
 
 def compute(out, seed, quick=False):
-    cal = pipeline.run(seed, quick)
+    cal = run_tuned(out, seed, quick)
     data = cal.data
     offsets = data.area.grid_offsets()
     test = data.subsets.test

@@ -25,7 +25,7 @@ from ..compensate.optimisation import BatchedOptimisation, KinematicCalibration
 from ..evaluate.accuracy import evaluate
 from ..identify.identification import PoseWeights, identify
 from ..measure.area import CalibrationArea
-from ..measure.datasets import simulate_dataset, workspace_dataset
+from ..measure.datasets import study_dataset, workspace_dataset
 from ..measure.paths import singular_path
 from ..measure.simulation import SimulationConfig
 from ..model.pose import orientation_error_deg, position_error_mm
@@ -60,7 +60,7 @@ def weights_points(quick=False):
 @functools.lru_cache(maxsize=2)
 def _default_calibration(seed):
     """The default data set and its identifications, once per worker process."""
-    return calibrate(simulate_dataset(seed), seed, methods=("before",))
+    return calibrate(study_dataset(seed), seed, methods=("before",))
 
 
 def _summary(method, kind, config, where, pos, ori, dq):
@@ -144,20 +144,17 @@ def _method_rows(cal, config, methods, extra, offgrid=None):
     return rows
 
 
-def _offgrid(data, seed, count=150):
-    """Poses drawn uniformly within the grid's span (the same for every point of one scale), measured once."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 3, int(round(1000 * data.area.scale))]))
-    T = data.area.poses_from_offsets(data.area.random_offsets(rng, count, within="grid"))
-    q0, valid = data.area.commanded_joints(T)
-    T, q0 = T[valid], q0[valid]
-    return T, q0, data.robot.measure(q0, rng)
+def _offgrid(data, seed):
+    """The data set's test poses off the grid (drawn within the grid's span, measured once): ``(T, q0, measured)``."""
+    i = data.subsets.test_offgrid
+    return data.desired[i], data.q_nominal[i], data.measurements.T[i]
 
 
 def workspace_point(config, seed, seed_sequence):
     if config["area"] == "workspace":
         data = workspace_dataset(seed)
     else:
-        data = simulate_dataset(seed, area=CalibrationArea(scale=config["scale"]))
+        data = study_dataset(seed, area=CalibrationArea(scale=config["scale"]))
     training = data.subsets.training
     if config["training"] < training.size:
         training = np.sort(np.random.default_rng(seed_sequence).choice(training, config["training"], replace=False))
@@ -197,7 +194,7 @@ def noise_config(config) -> SimulationConfig:
 
 
 def noise_point(config, seed, seed_sequence):
-    data = simulate_dataset(seed, noise_config(config))
+    data = study_dataset(seed, noise_config(config))
     cal = calibrate(data, seed_sequence, methods=WORKSPACE_METHODS)
     extra = {"cmm_position_sigma_mm": config["cmm_position_sigma_mm"],
              "nongeometric_factor": config["nongeometric_factor"]}

@@ -1,0 +1,74 @@
+"""Intervals and paired comparisons over seeds, and the sentences that state them.
+
+Every comparative sentence of ``REPORT.md`` ("A beats B", "x times better")
+comes from :func:`paired` and :func:`comparison_sentence`: the paired
+differences ``A - B`` over the seeds with their 95 % t-interval, and the
+ratio ``A / B`` as the geometric mean of the per-seed ratios with the
+t-interval of their logarithm. A verdict is only stated when its interval
+excludes zero (difference) and one (ratio); otherwise the sentence says
+that the interval includes zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.stats
+
+
+def t_interval(values, level=0.95):
+    """``(mean, low, high)`` of the t-interval of the mean (NaN bounds for fewer than 2 values)."""
+    v = np.asarray(values, dtype=float)
+    m = float(v.mean())
+    if v.size < 2:
+        return m, float("nan"), float("nan")
+    h = float(scipy.stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
+    return m, m - h, m + h
+
+
+def paired(a, b, level=0.95) -> dict:
+    """Paired comparison of ``a`` and ``b`` (one value per seed, same order, smaller is better).
+
+    Returns
+    -------
+    dict
+        ``n``, ``difference`` / ``difference_low`` / ``difference_high`` (mean of ``a - b`` and its
+        t-interval), ``ratio`` / ``ratio_low`` / ``ratio_high`` (geometric mean of ``a / b`` and the
+        back-transformed t-interval of the mean log-ratio; NaN when a value is not positive) and
+        ``wins`` (seeds where ``a < b``).
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"need two equal 1-D arrays, got {a.shape} and {b.shape}")
+    d, lo, hi = t_interval(a - b, level)
+    if np.all(a > 0) and np.all(b > 0):
+        r, rlo, rhi = (float(np.exp(v)) for v in t_interval(np.log(a / b), level))
+    else:
+        r = rlo = rhi = float("nan")
+    return {"n": int(a.size), "difference": d, "difference_low": lo, "difference_high": hi,
+            "ratio": r, "ratio_low": rlo, "ratio_high": rhi, "wins": int(np.sum(a < b))}
+
+
+def _num(x, unit):
+    digits = 3 if abs(x) >= 0.01 else 4
+    return f"{x:.{digits}f} {unit}" if abs(x) >= 1e-4 or x == 0 else f"{x:.2g} {unit}"
+
+
+def comparison_sentence(a: str, b: str, c: dict, unit="mm", what="mean position error") -> str:
+    """One sentence comparing ``a`` with ``b`` from :func:`paired`'s ``c``: the verdict follows the interval."""
+    d, lo, hi = c["difference"], c["difference_low"], c["difference_high"]
+    interval = f"95 % interval {_num(lo, unit)} to {_num(hi, unit)}"
+    n = c["n"]
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0 <= hi:
+        return (f"`{a}` and `{b}` do not differ detectably in {what} over the {n} seeds: `{a}` − `{b}` ="
+                f" {_num(d, unit)} ({interval}, which includes zero; `{a}` lower in {c['wins']} of {n}).")
+    better = d < 0
+    ratio = ""
+    if np.isfinite(c["ratio"]):
+        if better:
+            ratio = (f", {1 / c['ratio']:.2g} times lower (interval {1 / c['ratio_high']:.2g} to"
+                     f" {1 / c['ratio_low']:.2g})")
+        else:
+            ratio = (f", {c['ratio']:.2g} times higher (interval {c['ratio_low']:.2g} to {c['ratio_high']:.2g})")
+    verdict = "lower" if better else "higher"
+    return (f"`{a}` has a {verdict} {what} than `{b}` over the {n} seeds: by {_num(abs(d), unit)}{ratio};"
+            f" `{a}` − `{b}` = {_num(d, unit)} ({interval}; `{a}` lower in {c['wins']} of {n}).")

@@ -1,0 +1,318 @@
+"""Hyper-parameters chosen on validation poses of tuning seeds only (``studies/tuning.py``).
+
+Every hyper-parameter of the reported compensators is chosen here, on the
+validation poses (:func:`invcal.measure.datasets.study_dataset`: the 44 grid
+poses neither trained nor tested on, and 100 poses drawn within the grid's
+span) of the robots of :data:`~invcal.study.pipeline.TUNING_SEEDS`, which no
+reported table or figure uses. The criterion ``validation_mm`` is the mean
+position error on the true robot over those 144 poses; the chosen candidate
+is the one with the lowest mean of ``validation_mm`` over the tuning seeds.
+
+What is tuned, per method (the candidates in :func:`candidates`):
+
+* ``kinematic_calibration_frames``, ``compliance``: the balance ``L`` of the
+  identification's ``Q``;
+* ``pisigma_ridge``: its weight decay;
+* ``polynomial_all``: total degree and ridge;
+* ``gp``: the kernel family (its length scales and noise are fitted by
+  marginal likelihood in each fit);
+* ``mlp``: hidden layers and weight decay;
+* ``hybrid``: its model-based part (the better of the two model-based
+  baselines, each with its chosen ``L``), summing units and weight decay;
+* ``hopfield_tuned`` (Figs. 7-9): ``Λ``, on a validation path through the
+  wrist singularity of each tuning robot (random arm joints, θ5 from -45° to
+  45°; ``validation_mm`` the mean position error along it).
+
+Not tuned, because they are the paper's settings: ``pisigma`` and
+``pisigma_lms`` (6 units), Hopfield and Newton-Raphson of Table 3, the
+paper's identification; and the optimisation, which has no free setting but
+its ``Q`` (ours, ``L = 500 mm/rad``, also for the training targets).
+
+Writes ``tuning.csv`` (``seed, parameter, candidate, validation_mm, chosen``)
+and ``tuning.json``. Not part of ``invcal reproduce``: the reporting studies
+read the chosen values from ``tuning.csv`` (:func:`read_tuned`).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ..compensate.hopfield import Hopfield
+from ..measure.datasets import study_dataset
+from ..model.pose import position_error_mm
+from ..model.puma560 import puma560
+from . import pipeline
+from .common import write_record, write_rows
+
+COLUMNS = ("seed", "parameter", "candidate", "validation_mm", "chosen")
+#: Tuned one after another: the hybrid's candidates use the model-based baselines' chosen ``L``.
+STAGES = (("kinematic_calibration_frames", "compliance", "pisigma_ridge", "polynomial_all", "gp", "mlp",
+           "hopfield_tuned"), ("hybrid",))
+
+
+def candidates(quick=False) -> dict:
+    """``{parameter: [dict of Tuned fields, ...]}``, the candidates of every tuned method."""
+    # each grid reaches past the chosen value on both sides, or the choice at its end is on a plateau
+    # (tests/test_pose_sets.py::test_committed_tuning_choices_are_inside_their_grids)
+    L = (10.0, 50.0, 500.0) if quick else (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 2000.0)
+    ridges = (0.03, 0.3) if quick else (1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
+    grid = {
+        "kinematic_calibration_frames": [{"kinematic_calibration_frames_L": v} for v in L],
+        "compliance": [{"compliance_L": v} for v in L],
+        "pisigma_ridge": [{"pisigma_ridge": v} for v in ridges],
+        "polynomial_all": [{"polynomial_order": k, "polynomial_ridge": r}
+                           for k in ((2, 3) if quick else (1, 2, 3, 4))
+                           for r in ((0.0, 1e-2) if quick else (0.0, 1e-4, 1e-3, 1e-2, 1e-1))],
+        "gp": [{"gp_kernel": k} for k in (("rbf", "matern52") if quick else ("rbf", "matern32", "matern52"))],
+        "mlp": [{"mlp_hidden": h, "mlp_alpha": a}
+                for h in (((16,),) if quick else ((16,), (32,), (64,), (32, 32)))
+                for a in ((1e-2, 1.0) if quick else (1e-4, 1e-2, 1.0, 10.0))],
+        "hopfield_tuned": [{"hopfield_lambda": v}
+                           for v in ((1e-3, 1e-2, 1e-1) if quick else
+                                     (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5))],
+    }
+    grid["hybrid"] = [{"hybrid_base": b, "hybrid_hidden": h, "hybrid_ridge": r} for b in pipeline.MODEL_BASELINES
+                      for h in ((2,) if quick else (1, 2, 4, 6)) for r in ridges]
+    return grid
+
+
+def _format(value) -> str:
+    if isinstance(value, tuple):
+        return "x".join(str(v) for v in value)
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def candidate_label(values: dict) -> str:
+    """``"field=value field=value"``: a candidate as written in ``tuning.csv`` (tuples as ``32x32``)."""
+    return " ".join(f"{k}={_format(v)}" for k, v in values.items())
+
+
+def parse_candidate(label: str) -> dict:
+    """Inverse of :func:`candidate_label`, typed by :class:`~invcal.study.pipeline.Tuned`'s defaults."""
+    default = pipeline.Tuned()
+    values = {}
+    for item in label.split():
+        key, sep, text = item.partition("=")
+        if not sep or not hasattr(default, key):
+            raise ValueError(f"{item!r} is not 'name=value' with a hyper-parameter name")
+        kind = type(getattr(default, key))
+        if kind is tuple:
+            values[key] = tuple(int(v) for v in text.split("x"))
+        elif kind is bool:
+            values[key] = text == "True"
+        else:
+            values[key] = kind(text)
+    return values
+
+
+def validation_path(seed, count=41):
+    """Joints ``(count, 6)`` of a path through the wrist singularity for a tuning seed, and its true robot.
+
+    Joints 1-4 and 6 drawn uniformly within ±60° of the figure's path (``q = (π/2, -π/2, π/4, π/4, θ5,
+    0)``), θ5 from -45° to 45°; the robot is the nominal one with the tuning robot's D-H errors.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 79]))
+    q = np.array([np.pi / 2, -np.pi / 2, np.pi / 4, np.pi / 4, 0.0, 0.0]) + rng.uniform(-1, 1, 6) * np.radians(60)
+    path = np.tile(q, (count, 1))
+    path[:, 4] = np.linspace(-np.pi / 4, np.pi / 4, count)
+    actual = puma560().with_errors(np.array(pipeline.seed_config(seed).geometric_errors))
+    return path, actual
+
+
+def _hopfield_scores(seed, options):
+    nominal = puma560()
+    q0, actual = validation_path(seed)
+    T = nominal.fk(q0)
+    scores = []
+    for values in options:
+        comp = Hopfield(nominal, actual, Q=pipeline.PAPER_HOPFIELD["Q"], Lam=values["hopfield_lambda"],
+                        mu=pipeline.PAPER_HOPFIELD["mu"])
+        res = comp.compensate(T, q0)
+        q = q0 + np.nan_to_num(res.dq, nan=0.0)
+        scores.append(float(np.mean(position_error_mm(T, actual.fk(q)))))
+    return scores
+
+
+def _validation_mm(cal, method):
+    data = cal.data
+    index = np.concatenate([data.subsets.validation, data.subsets.validation_offgrid])
+    pos, _ = cal.errors(method, index)
+    return float(np.mean(pos))
+
+
+def tune_seed(seed, quick, stage, base: pipeline.Tuned) -> list:
+    """Rows of ``tuning.csv`` for one tuning seed and one stage (without ``chosen``)."""
+    prep = pipeline.prepare(study_dataset(seed, pipeline.seed_config(seed)), seed, quick)
+    rows = []
+    models = {}  # the hybrid's model-based parts, built once per seed with their chosen L
+    for parameter in STAGES[stage]:
+        options = candidates(quick)[parameter]
+        if parameter == "hopfield_tuned":
+            scores = _hopfield_scores(seed, options)
+        else:
+            scores = []
+            for values in options:
+                tuned = base.replace(**values)
+                reuse = {}
+                if parameter == "hybrid":
+                    if tuned.hybrid_base not in models:
+                        models[tuned.hybrid_base] = pipeline.build(prep, (tuned.hybrid_base,), tuned).compensators[
+                            tuned.hybrid_base]
+                    reuse = {tuned.hybrid_base: models[tuned.hybrid_base]}
+                cal = pipeline.build(prep, (parameter,), tuned, reuse=reuse)
+                scores.append(_validation_mm(cal, parameter))
+        rows += [{"seed": seed, "parameter": parameter, "candidate": candidate_label(v), "validation_mm": s}
+                 for v, s in zip(options, scores)]
+    return rows
+
+
+def choose(rows) -> dict:
+    """``{parameter: candidate label}``: the lowest mean ``validation_mm`` over the seeds (first on a tie)."""
+    chosen = {}
+    for parameter in dict.fromkeys(r["parameter"] for r in rows):
+        mean = {}
+        for r in rows:
+            if r["parameter"] == parameter:
+                mean.setdefault(r["candidate"], []).append(r["validation_mm"])
+        chosen[parameter] = min(mean, key=lambda c: (np.mean(mean[c]) if np.all(np.isfinite(mean[c])) else np.inf))
+    return chosen
+
+
+def _map(function, args, workers):
+    if workers <= 1:
+        return [function(*a) for a in args]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(function, *a) for a in args]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def compute(out, seed=None, quick=False, seeds=pipeline.TUNING_SEEDS, workers=None):
+    """Tune every hyper-parameter on ``seeds``; writes ``tuning.csv`` and ``tuning.json``."""
+    seeds = tuple(seeds[:2] if quick else seeds)
+    reported = set(pipeline.REPORT_SEEDS) | {pipeline.PAPER_SEED}
+    if reported & set(seeds):
+        raise ValueError(f"tuning seeds {sorted(reported & set(seeds))} are reported seeds")
+    workers = min(len(seeds), os.cpu_count() or 1) if workers is None else workers
+    tuned, rows = pipeline.Tuned(), []
+    for stage in range(len(STAGES)):
+        total = sum(len(candidates(quick)[p]) for p in STAGES[stage])
+        print(f"tuning stage {stage + 1}/{len(STAGES)}: {', '.join(STAGES[stage])} ({total} candidates) on seeds "
+              f"{', '.join(map(str, seeds))}, {workers} process(es) ...", file=sys.stderr, flush=True)
+        stage_rows = [r for part in _map(tune_seed, [(s, quick, stage, tuned) for s in seeds], workers) for r in part]
+        chosen = choose(stage_rows)
+        for parameter, label in chosen.items():
+            tuned = tuned.replace(**parse_candidate(label))
+        for r in stage_rows:
+            r["chosen"] = r["candidate"] == chosen[r["parameter"]]
+        rows += stage_rows
+    out = Path(out)
+    return [write_rows(out / "tuning.csv", rows),
+            write_record(out, "tuning", list(seeds), {"quick": quick, "tuning_seeds": list(seeds),
+                                                     "report_seeds": list(pipeline.REPORT_SEEDS),
+                                                     "paper_seed": pipeline.PAPER_SEED,
+                                                     "criterion": "mean position error (mm) on the validation poses",
+                                                     "candidates": {k: [candidate_label(v) for v in c]
+                                                                    for k, c in candidates(quick).items()},
+                                                     "chosen": tuned.to_dict()})]
+
+
+class TuningFileError(ValueError):
+    """A ``tuning.csv`` that cannot be read (the message names file, row and column)."""
+
+
+def read_tuned(path) -> pipeline.Tuned:
+    """The hyper-parameters chosen in ``tuning.csv`` (or in ``<folder>/tuning.csv`` when given a folder).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file; the message says how to make it.
+    TuningFileError
+        A missing column, a bad value, a parameter with no or several chosen candidates, or a tuning
+        seed that is also a reported seed.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "tuning.csv"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no tuning file; make it with `python studies/tuning.py --out "
+                                f"{path.parent}` (a few minutes), or give --tuning FILE")
+    reported = set(pipeline.REPORT_SEEDS) | {pipeline.PAPER_SEED}
+    chosen = {}
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        missing = [c for c in COLUMNS if c not in (reader.fieldnames or ())]
+        if missing:
+            raise TuningFileError(f"{path}: no column {missing[0]!r} (need {', '.join(COLUMNS)})")
+        for k, row in enumerate(reader, start=2):
+            try:
+                seed = int(row["seed"])
+            except ValueError:
+                raise TuningFileError(f"{path}, row {k}, column 'seed': {row['seed']!r} is not an integer") from None
+            if seed in reported:
+                raise TuningFileError(f"{path}, row {k}, column 'seed': {seed} is a reported seed; hyper-parameters "
+                                      "must be tuned on tuning seeds only")
+            flag = row["chosen"].strip().lower()
+            if flag not in ("true", "false"):
+                raise TuningFileError(f"{path}, row {k}, column 'chosen': {row['chosen']!r} is not true or false")
+            if flag == "true":
+                try:
+                    parse_candidate(row["candidate"])
+                except ValueError as exc:
+                    raise TuningFileError(f"{path}, row {k}, column 'candidate': {exc}") from None
+                previous = chosen.setdefault(row["parameter"], row["candidate"])
+                if previous != row["candidate"]:
+                    raise TuningFileError(f"{path}, row {k}, column 'chosen': a second chosen candidate for "
+                                          f"{row['parameter']!r} ({row['candidate']!r}, after {previous!r})")
+    tuned = pipeline.Tuned()
+    for parameter, label in chosen.items():
+        tuned = tuned.replace(**parse_candidate(label))
+    return tuned
+
+
+def main(argv=None):
+    """``python studies/tuning.py [--out results] [--quick] [--workers N]``."""
+    import argparse
+
+    p = argparse.ArgumentParser(description="Tune every hyper-parameter on validation poses of the tuning seeds "
+                                            f"{', '.join(map(str, pipeline.TUNING_SEEDS))}.")
+    p.add_argument("--out", default="results", help="output directory (default results/)")
+    p.add_argument("--quick", action="store_true", help="reduced size, for tests")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: one per seed, up to the cores)")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for path in compute(out, quick=args.quick, workers=args.workers):
+        print(f"wrote {path}")
+
+
+def run_tuned(out, seed, quick=False) -> pipeline.Calibration:
+    """:func:`pipeline.run` of ``seed`` with the hyper-parameters of ``<out>/tuning.csv`` (cached)."""
+    return pipeline.run(seed, quick, read_tuned(out))
+
+
+def chosen_scores(path) -> dict:
+    """``{parameter: (candidate, mean validation_mm over the tuning seeds)}`` of the chosen candidates."""
+    import pandas as pd
+
+    path = Path(path)
+    df = pd.read_csv(path / "tuning.csv" if path.is_dir() else path)
+    part = df[df.chosen.astype(str).str.lower() == "true"]
+    return {p: (g.candidate.iloc[0], float(g.validation_mm.mean())) for p, g in part.groupby("parameter", sort=False)}
+
+
+def best_baseline(path) -> str:
+    """The practitioner's baseline with the lowest validation error on the tuning seeds (its chosen setting)."""
+    scores = chosen_scores(path)
+    return min(pipeline.MODEL_BASELINES + pipeline.LEARNED_BASELINES, key=lambda m: scores[m][1])

@@ -1,0 +1,54 @@
+"""The tuning study: candidates scored on validation poses of tuning seeds, the best chosen, read back."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from invcal.study import pipeline, tuning
+
+
+@pytest.fixture(scope="module")
+def tuned_folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tuning")
+    tuning.compute(out, quick=True, seeds=(3001,), workers=1)
+    return out
+
+
+def test_tuning_chooses_the_lowest_mean_validation_error(tuned_folder):
+    df = pd.read_csv(tuned_folder / "tuning.csv")
+    assert list(df.columns) == list(tuning.COLUMNS)
+    assert set(df.parameter) == {p for stage in tuning.STAGES for p in stage}
+    for parameter, part in df.groupby("parameter"):
+        mean = part.groupby("candidate").validation_mm.mean()
+        chosen = part[part.chosen].candidate.unique()
+        assert len(chosen) == 1 and chosen[0] == mean.idxmin(), parameter
+        assert np.isfinite(part.validation_mm).all() and (part.validation_mm > 0).all()
+
+
+def test_read_tuned_returns_the_chosen_values(tuned_folder):
+    tuned = tuning.read_tuned(tuned_folder)
+    df = pd.read_csv(tuned_folder / "tuning.csv")
+    for label in df[df.chosen].candidate.unique():
+        for key, value in tuning.parse_candidate(label).items():
+            assert getattr(tuned, key) == value
+
+
+def test_candidate_labels_round_trip():
+    for grid in tuning.candidates().values():
+        for values in grid:
+            assert tuning.parse_candidate(tuning.candidate_label(values)) == values
+
+
+def test_tuning_on_a_reported_seed_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="reported seeds"):
+        tuning.compute(tmp_path, seeds=(pipeline.REPORT_SEEDS[0],), workers=1)
+    assert not (tmp_path / "tuning.csv").exists()
+
+
+def test_a_second_chosen_candidate_is_refused(tuned_folder, tmp_path):
+    df = pd.read_csv(tuned_folder / "tuning.csv")
+    row = df.index[(df.parameter == "gp") & ~df.chosen][0]
+    df.loc[row, "chosen"] = True
+    df.to_csv(tmp_path / "tuning.csv", index=False)
+    with pytest.raises(tuning.TuningFileError, match=rf"row {row + 2}, column 'chosen'"):
+        tuning.read_tuned(tmp_path)
