@@ -8,7 +8,8 @@ from importlib import metadata
 
 from .fileio import atomic_write_text
 
-_PACKAGES = ("invcal", "numpy", "scipy", "casadi", "pin", "cvxpy", "pandas", "matplotlib")
+_PACKAGES = ("invcal", "numpy", "scipy", "casadi", "pin", "cvxpy", "pandas", "matplotlib", "scikit-learn",
+             "threadpoolctl")
 
 
 def versions() -> dict:

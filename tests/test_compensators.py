@@ -92,3 +92,36 @@ def test_failed_points_keep_their_nominal_joints():
     nan = CompensationResult.build("x", q0, np.full((3, 6), np.nan), ["ok", "ok", "ok"], 1)
     assert not nan.success.any() and (nan.status == "not_finite").all()
     np.testing.assert_array_equal(nan.q, q0)
+
+
+def test_hybrid_leaves_out_training_poses_its_model_fails_on():
+    """A pose whose model-based correction failed has no residual to learn: left out, counted, warned;
+    with the failures' residuals excluded the network equals one trained on the good poses only."""
+    import warnings
+
+    from invcal.compensate.base import CompensationResult, Compensator
+    from invcal.compensate.hybrid import Hybrid
+    from invcal.compensate.pisigma import PiSigma
+
+    class Partly(Compensator):
+        name = "partly"
+
+        def compensate(self, T_desired, q0):
+            q0 = np.asarray(q0, dtype=float)
+            status = np.where(np.arange(len(q0)) % 7 == 3, "max_iterations", "converged")
+            return CompensationResult.build("partly", q0, 0.001 * np.sin(q0), status, 1)
+
+    rng = np.random.default_rng(4)
+    q0 = rng.uniform(-1, 1, (40, 6))
+    dq = 0.002 * np.cos(q0)
+    T = np.broadcast_to(np.eye(4), (40, 4, 4))
+    with pytest.warns(UserWarning, match="6 training poses left out"):
+        hybrid = Hybrid(Partly(), PiSigma(hidden=2, training="lm", epochs=20, seed=1)).fit(T, q0, dq)
+    assert hybrid.dropped_training_ == 6
+    ok = np.arange(40) % 7 != 3
+    alone = PiSigma(hidden=2, training="lm", epochs=20, seed=1).fit(q0[ok], (dq - 0.001 * np.sin(q0))[ok])
+    np.testing.assert_array_equal(hybrid.network_.weights_, alone.weights_)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match="failed at training poses"):
+            Hybrid(Partly()).fit(T[:11], q0[:11], dq[:11])  # 2 of 11 fail: 9 left, fewer than 10

@@ -66,7 +66,7 @@ def test_committed_pose_sets_are_disjoint():
 
 def test_committed_tuning_seeds_are_not_reported():
     df = pd.read_csv(RESULTS / "tuning.csv")
-    assert list(df.columns) == ["seed", "parameter", "candidate", "validation_mm", "chosen"]
+    assert list(df.columns[:5]) == ["seed", "parameter", "candidate", "validation_mm", "chosen"]
     reported = set(pipeline.REPORT_SEEDS) | {pipeline.PAPER_SEED}
     assert not set(df.seed) & reported
     if (RESULTS / "table3_seeds.csv").exists():
@@ -99,7 +99,7 @@ def test_committed_tuning_choices_are_inside_their_grids():
         values = [parse_candidate(c) for c in part.candidate]
         chosen = values[int(np.argmin(part.validation_mm.to_numpy()))]
         for key, v in chosen.items():
-            if not isinstance(v, float):
+            if isinstance(v, (str, tuple, bool)):  # kernels, layer shapes: not on a line
                 continue
             same_rest = [k for k, other in enumerate(values)
                          if all(other[x] == chosen[x] for x in chosen if x != key)]

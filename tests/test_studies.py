@@ -84,9 +84,11 @@ def test_same_seed_same_bytes(results, tmp_path):
 
 def test_table3_over_seeds_and_the_ipopt_cross_check(results):
     """The seeds study (2 report seeds when reduced): long form, every method, paired differences, and
-    IPOPT agreeing with the batched LM on every training target. Both solve the same problem to 1e-9 mm
-    (LM) and to IPOPT's tol 1e-10 on the cost; the minimiser is unique (six joints, full rank), so their
-    joints agree to ~1e-9 rad and the flange positions to ~1e-6 mm (1e-9 rad over 1000 mm)."""
+    IPOPT agreeing with the batched LM on every training target of the paper table's seed and the report
+    seeds. IPOPT's result counts only within 1e-6 mm / 1e-9 rad of the target and LM's within 1e-9 mm, so
+    the two flange positions may differ by up to ~1e-6 mm: the bound is 2e-6 mm. The minimiser is unique
+    (six joints, full rank) and no joint's lever arm on the flange point or orientation is below ~100 mm
+    (wrist joints act on orientation with 1 rad/rad), so the joints agree to 2e-6 mm / 100 mm = 2e-8 rad."""
     df = pd.read_csv(results / "table3_seeds.csv")
     assert list(df.columns) == ["seed", "method", "metric", "value"]
     assert sorted(df.seed.unique()) == list(pipeline.REPORT_SEEDS[:2])
@@ -97,8 +99,21 @@ def test_table3_over_seeds_and_the_ipopt_cross_check(results):
         assert col in diffs.columns
     check = pd.read_csv(results / "table3_crosscheck.csv")
     assert (check.ipopt_status == "converged").all()
-    assert check.dq_max_rad.max() < 1e-6 and check.position_difference_mm.max() < 1e-4
+    assert (check.lm_status == "converged").all() and set(check.seed) == {SEED, *pipeline.REPORT_SEEDS[:2]}
+    assert check.dq_max_rad.max() < 2e-8 and check.position_difference_mm.max() < 2e-6
     sets = pd.read_csv(results / "pose_sets.csv")
-    assert set(sets.seed) == {SEED, *pipeline.REPORT_SEEDS[:2]}
+    assert set(sets.seed) == {SEED, *pipeline.REPORT_SEEDS[:2], pipeline.TUNING_SEEDS[0]}
     report = (results / "REPORT.md").read_text()
     assert "### Table 3 over several robots" in report and "crosscheck.png" in report
+
+
+def test_every_study_records_the_tuned_values_it_read(results):
+    """The hyper-parameters the studies used are the ones chosen in tuning.csv, not defaults."""
+    from invcal.study.tuning import read_tuned
+
+    tuned = read_tuned(TUNING).to_dict()
+    assert json.loads((results / "table3.json").read_text())["config"]["tuned"] == tuned
+    assert json.loads((results / "table3_seeds.json").read_text())["config"]["tuned"] == tuned
+    assert json.loads((results / "fig7_9.json").read_text())["config"]["tuned_lambda"] == tuned["hopfield_lambda"]
+    assert (results / "tuning.csv").read_bytes() == Path(TUNING).read_bytes()
+    assert "tuning.csv" in json.loads((results / "reproduce.json").read_text())["files"]

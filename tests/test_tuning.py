@@ -16,7 +16,7 @@ def tuned_folder(tmp_path_factory):
 
 def test_tuning_chooses_the_lowest_mean_validation_error(tuned_folder):
     df = pd.read_csv(tuned_folder / "tuning.csv")
-    assert list(df.columns) == list(tuning.COLUMNS)
+    assert list(df.columns[:5]) == list(tuning.COLUMNS)
     assert set(df.parameter) == {p for stage in tuning.STAGES for p in stage}
     for parameter, part in df.groupby("parameter"):
         mean = part.groupby("candidate").validation_mm.mean()
@@ -52,3 +52,19 @@ def test_a_second_chosen_candidate_is_refused(tuned_folder, tmp_path):
     df.to_csv(tmp_path / "tuning.csv", index=False)
     with pytest.raises(tuning.TuningFileError, match=rf"row {row + 2}, column 'chosen'"):
         tuning.read_tuned(tmp_path)
+
+
+def test_the_hybrid_is_built_on_the_better_model_baseline(tuned_folder):
+    scores = tuning.chosen_scores(tuned_folder / "tuning.csv")
+    better = min(pipeline.MODEL_BASELINES, key=lambda m: scores[m][1])
+    assert tuning.read_tuned(tuned_folder).hybrid_base == better
+    df = pd.read_csv(tuned_folder / "tuning.csv")
+    assert "hybrid_hidden=0 hybrid_ridge=0.0" in set(df[df.parameter == "hybrid"].candidate)  # no network
+
+
+def test_the_criterion_weighs_position_and_orientation(tuned_folder):
+    df = pd.read_csv(tuned_folder / "tuning.csv")
+    L = tuning.CRITERION_MM_PER_RAD
+    # the mean of sqrt(p² + (L r)²) lies between the larger of the two means and their sum (triangle inequality)
+    pos, ori = df.validation_position_mm, L * np.radians(df.validation_orientation_deg)
+    assert (df.validation_mm >= np.maximum(pos, ori) - 1e-12).all() and (df.validation_mm <= pos + ori + 1e-12).all()

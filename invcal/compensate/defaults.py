@@ -1,9 +1,12 @@
-"""Default hyper-parameters of the fitted compensators, shared by ``invcal fit`` and the studies."""
+"""Default hyper-parameters of the fitted compensators (``invcal fit``).
+
+The studies do not use these: they read the values chosen on validation poses of tuning seeds
+from ``results/tuning.csv`` (``studies/tuning.py``, :class:`invcal.study.pipeline.Tuned`).
+"""
 
 #: Weight decay of the networks that must also work off the grid (the hybrid's, ``pisigma_ridge``).
 RIDGE = 0.1
 #: Summing units and weight decay of the hybrid's network: it learns a small, smooth remainder, for
-#: which 2 units with ridge 0.3 generalise between the grid's poses better than more units or less
-#: decay (``results/sweep_workspace.md``, off-grid columns).
+#: which few units with weight decay keep it smooth between the calibration poses.
 HYBRID_HIDDEN = 2
 HYBRID_RIDGE = 0.3

@@ -52,17 +52,26 @@ class Hybrid(Compensator):
         self.model_compensator = model_compensator
         self.network = network
 
-    def fit(self, T_desired, q0, dq_targets) -> "Hybrid":
+    def fit(self, T_desired, q0, dq_targets) -> Hybrid:
         """Train the network on ``dq_targets - model correction`` at the training poses.
 
+        A training pose where the model-based correction fails has no residual to learn: it is left
+        out, counted in ``dropped_training_`` and warned about; fewer than 10 poses left is an error.
         The joint units (prismatic joints in mm) are those of the model compensator's robot.
         """
         base = self.model_compensator.compensate(T_desired, q0)
-        if not base.success.all():
+        ok = np.asarray(base.success)
+        self.dropped_training_ = int((~ok).sum())
+        if ok.sum() < 10:
             raise ValueError(f"the model-based correction failed at training poses: {base.counts()}")
+        if self.dropped_training_:
+            import warnings
+
+            warnings.warn(f"hybrid: {self.dropped_training_} training poses left out, where the model-based "
+                          f"correction failed ({base.counts()})", stacklevel=2)
         net = self.network if self.network is not None else PiSigma(hidden=2, training="lm", epochs=200, ridge=0.3)
-        self.network_ = net.fit(q0, np.asarray(dq_targets) - base.dq, joint_units=model_joint_units(
-            self.model_compensator))
+        self.network_ = net.fit(np.asarray(q0)[ok], (np.asarray(dq_targets) - base.dq)[ok],
+                                joint_units=model_joint_units(self.model_compensator))
         return self
 
     def compensate(self, T_desired, q0) -> CompensationResult:

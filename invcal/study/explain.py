@@ -57,7 +57,7 @@ from ..measure.simulation import SimulatedRobot
 from ..model.pose import position_error_mm
 from ..model.puma560 import puma560
 from ..model.rotations import matrix_from_rotvec
-from . import pipeline, table4
+from . import table4
 from .common import write_record, write_rows
 from .table3 import PAPER_TABLE3
 

@@ -91,12 +91,16 @@ class Tuned:
     (:func:`invcal.study.tuning.read_tuned`). Frozen, so a run is cached per setting.
     """
 
+    #: ``Q``'s balance L (mm/rad) of our identification and of the optimisation (eq. 5), whose
+    #: solutions are Table 3's ``optimisation`` and every network's training targets.
+    optimisation_L: float = 500.0
     #: ``Q``'s balance L (mm/rad) of the identification of each model-based baseline.
     kinematic_calibration_frames_L: float = 500.0
     compliance_L: float = 500.0
     #: Weight decay of ``pisigma_ridge``.
     pisigma_ridge: float = RIDGE
-    #: The hybrid's model-based part, its network's summing units and weight decay.
+    #: The hybrid's model-based part, its network's summing units (0: no network, the model alone)
+    #: and weight decay.
     hybrid_base: str = "kinematic_calibration_frames"
     hybrid_hidden: int = HYBRID_HIDDEN
     hybrid_ridge: float = HYBRID_RIDGE
@@ -139,6 +143,8 @@ class Calibration:
     fast_optimisation: BatchedOptimisation = None
     #: Identifications of the model-based baselines, by method.
     baseline_identifications: dict = field(default_factory=dict)
+    #: The batched LM's status at each training target.
+    train_status: np.ndarray = None
 
     def truth(self, q):
         """Poses the instrument sees on the simulated true robot (noise-free)."""
@@ -194,6 +200,8 @@ class Prepared:
     q_train: np.ndarray
     dq_train: np.ndarray
     dropped: int
+    #: The batched LM's status at each training target kept (``converged``).
+    train_status: np.ndarray = None
 
     @property
     def init(self) -> int:
@@ -202,17 +210,21 @@ class Prepared:
         return int(s.generate_state(1)[0]) if isinstance(s, np.random.SeedSequence) else int(s)
 
 
-def prepare(data: Dataset, seed, quick: bool = False, training=None) -> Prepared:
-    """Identify (the paper's way and ours) and compute the training poses' optimisation targets (batched LM)."""
+def prepare(data: Dataset, seed, quick: bool = False, training=None, optimisation_L: float = 500.0) -> Prepared:
+    """Identify (the paper's way and ours) and compute the training poses' optimisation targets (batched LM).
+
+    ``optimisation_L``: the balance of ``Q`` (mm/rad) of our identification and the optimisation.
+    """
     model = puma560().with_hayati()
     ident = data.measurements.subset(data.subsets.identification)
     ident_paper = identify(model, ident, PAPER_WEIGHTS)
-    ident_ours = identify(model, ident, PoseWeights(), frames=True)
+    weights = PoseWeights(optimisation_L)
+    ident_ours = identify(model, ident, weights, frames=True)
     for res in (ident_paper, ident_ours):
         if not res.success:
             raise RuntimeError(f"identification failed: {res.status}")
     tr = data.subsets.training if training is None else np.asarray(training)
-    optimisation = BatchedOptimisation(ident_ours.robot)
+    optimisation = BatchedOptimisation(ident_ours.robot, weights=weights)
     targets = optimisation.compensate(data.desired[tr], data.q_nominal[tr], data.measurements.T[tr])
     # a pose whose optimisation did not converge has no target: it is left out of the training set
     dropped = int((~targets.success).sum())
@@ -220,7 +232,7 @@ def prepare(data: Dataset, seed, quick: bool = False, training=None) -> Prepared
     if tr.size < 10:
         raise RuntimeError(f"optimisation of the training poses failed: {targets.counts()}")
     return Prepared(data, seed, quick, ident_paper, ident_ours, optimisation, tr, data.q_nominal[tr],
-                    targets.dq[targets.success], dropped)
+                    targets.dq[targets.success], dropped, targets.status[targets.success])
 
 
 def calibrate(data: Dataset, seed, quick: bool = False, methods=METHODS, hidden: int = 6,
@@ -245,7 +257,7 @@ def calibrate(data: Dataset, seed, quick: bool = False, methods=METHODS, hidden:
     tuned : Tuned
         The hyper-parameters.
     """
-    return build(prepare(data, seed, quick, training), methods, tuned, hidden, hybrid_hidden)
+    return build(prepare(data, seed, quick, training, tuned.optimisation_L), methods, tuned, hidden, hybrid_hidden)
 
 
 def build(prep: Prepared, methods=METHODS, tuned: Tuned = Tuned(), hidden: int = 6,
@@ -290,6 +302,8 @@ def build(prep: Prepared, methods=METHODS, tuned: Tuned = Tuned(), hidden: int =
         base = comps.get(tuned.hybrid_base)
         if base is None:
             base = {"kinematic_calibration_frames": frames_calibration, "compliance": compliance}[tuned.hybrid_base]()
+        if hybrid_hidden == 0:  # the tuning declined the network: the hybrid is its model alone
+            return base
         return Hybrid(base, PiSigma(hidden=hybrid_hidden, training="lm", epochs=lm_iterations, seed=init,
                                     ridge=tuned.hybrid_ridge)).fit(data.desired[tr], q_train, dq_train)
 
@@ -309,7 +323,7 @@ def build(prep: Prepared, methods=METHODS, tuned: Tuned = Tuned(), hidden: int =
     builders = {
         "before": lambda: None,
         "kinematic_calibration": lambda: KinematicCalibration(ident_paper.robot),
-        "optimisation": lambda: IpoptOptimisation(ident_ours.robot),
+        "optimisation": lambda: IpoptOptimisation(ident_ours.robot, weights=prep.optimisation.weights),
         "pisigma": lambda: PiSigma(hidden=hidden, training="lm", epochs=lm_iterations, seed=init).fit(
             q_train, dq_train),
         "pisigma_lms": lambda: PiSigma(hidden=hidden, training="lms", epochs=lms_epochs, seed=init).fit(
@@ -338,4 +352,4 @@ def build(prep: Prepared, methods=METHODS, tuned: Tuned = Tuned(), hidden: int =
             comps[name] = timed(name, builders[name])
     comps = {name: comps[name] for name in methods}
     return Calibration(data, ident_paper, ident_ours, dq_train, comps, seconds, tr, prep.dropped, tuned,
-                       prep.optimisation, baseline_ident)
+                       prep.optimisation, baseline_ident, prep.train_status)

@@ -110,6 +110,7 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         v = frame[frame.method == method][col]
         return float(getattr(v, how)())
 
+    ori_far = {m: path_stat(far, m, "orientation_deg", "mean") for m in ("before", "hopfield", "hopfield_tuned")}
     f5 = pd.read_csv(out / "fig5_sorted.csv")
     ranked = {m: f5[f5.method == m].sort_values("rank").position_mm.to_numpy() for m in f5.method.unique()}
     between = bool(np.all((ranked["pisigma"] <= ranked["before"]) & (ranked["pisigma"] >= ranked["optimisation"])))
@@ -215,8 +216,9 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         " changes over the few mrad of correction. The paper evaluated on its model, we on the simulated robot;"
         " its Q = I in mm and rad weighs orientation 1/500² as much as ours (L = 500 mm/rad).",
         f"- **Hopfield** and **Newton-Raphson** ({pos('hopfield'):.3f} and {pos('newton_raphson'):.3f} mm, kinematic"
-        f" calibration {pos('kinematic_calibration'):.3f} mm): both invert the linearised error of the paper's"
-        " identified model; away from singularities the Hopfield stable state with Λ = 0 is the Newton step.",
+        f" calibration {pos('kinematic_calibration'):.3f} mm): both take steps on the linearised error of the paper's"
+        " identified model, whose accuracy bounds theirs; how they compare with it over the report seeds is in"
+        " the comparisons below.",
         "",
         "The comparisons between methods are stated over the report seeds below, not from this one robot.",
         "",
@@ -319,10 +321,14 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         f" The stability the paper shows needs regularisation: with Λ = {f79_lambda:g} I (chosen by the tuning"
         " study on validation paths of the tuning robots) the corrections are at most"
         f" {path_stat(f79, 'hopfield_tuned', 'max_correction_rad'):.3f} rad and the position error at most"
-        f" {path_stat(f79, 'hopfield_tuned', 'position_mm'):.3f} mm along the whole path, at the price of a larger"
-        f" orientation error (up to {path_stat(f79, 'hopfield_tuned', 'orientation_deg'):.2f}°), the trade the paper"
-        " describes for its network. Far from the singularity (|θ5| > 0.5) all methods remove most of the error"
-        f" (Hopfield, paper's settings: {path_stat(far, 'hopfield', 'position_mm'):.2f} mm at most).",
+        f" {path_stat(f79, 'hopfield_tuned', 'position_mm'):.3f} mm along the whole path. Far from the singularity"
+        f" (|θ5| > 0.5) its mean orientation error is {ori_far['hopfield_tuned']:.2f}° against"
+        f" {ori_far['before']:.2f}° before compensation and {ori_far['hopfield']:.2f}° with the paper's Λ = 0: "
+        + (f"it removes {100 * (1 - ori_far['hopfield_tuned'] / ori_far['before']):.0f} % of the orientation error"
+           " there" if ori_far["hopfield_tuned"] < ori_far["before"] else
+           "it does not reduce the orientation error there")
+        + f"; its position error there is at most {path_stat(far, 'hopfield_tuned', 'position_mm'):.2f} mm"
+        f" (Hopfield, paper's settings: {path_stat(far, 'hopfield', 'position_mm'):.2f} mm).",
         "",
         "## Cost",
         "",
@@ -339,7 +345,8 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
     lines += [
         f"| `optimisation_ipopt` (IPOPT per pose) | – | – | {cost_s['optimisation_ipopt']:.0f} | – |",
         "",
-        f"The cheapest method per pose in a batch is `{cost_b.idxmin()}` ({cost_b.min():.1f} µs; the paper argues"
+        f"In this timing run the cheapest method per pose in a batch is `{cost_b.idxmin()}` ({cost_b.min():.1f} µs; one"
+        " run, no interval: `python benchmarks/run.py` measures ratios; the paper argues"
         f" for the pi-sigma network, here {cost_b['pisigma']:.1f} µs), and on the real-time path"
         f" `{cost_r.idxmin()}` ({cost_r.min():.1f} µs; pi-sigma {cost_r['pisigma']:.1f} µs)."
         + (" Every method fits in the 25 ms cycle on this machine, even one pose at a time."

@@ -18,6 +18,8 @@ from .stats import comparison_sentence
 from .tuning import chosen_scores
 
 GROUP_LABEL = {"grid": "grid test poses", "offgrid": "test poses off the grid"}
+METRICS = ("grid_position_mean_mm", "offgrid_position_mean_mm", "grid_orientation_mean_deg",
+           "offgrid_orientation_mean_deg")
 
 
 def _cell(row, digits=4):
@@ -25,47 +27,69 @@ def _cell(row, digits=4):
 
 
 def protocol_lines(out) -> list:
-    """The pose sets, from ``pose_sets.csv`` and ``table3.json``: sizes per set and the disjointness check."""
+    """The pose sets, from ``pose_sets.csv``: sizes per set, the disjointness check, poses shared across seeds."""
     out = Path(out)
     sets = pd.read_csv(out / "pose_sets.csv")
     counts = sets.groupby(["seed", "set"]).size().unstack()
     joint = [c for c in sets.columns if c.startswith("q")]
-    overlaps = 0
-    for _, part in sets.groupby("seed"):
-        q = np.round(part[joint].to_numpy(), 9)
-        keys = pd.Series([tuple(r) for r in q])
-        overlaps += int(keys.groupby(keys).transform("size").gt(1).sum())
-    sizes = ", ".join(f"{int(counts[s].iloc[0])} {s}" for s in ("identification", "training", "validation", "test"))
+    sets["key"] = [tuple(r) for r in np.round(sets[joint].to_numpy(), 9)]
+    overlaps = int(sets.groupby("seed").key.apply(lambda k: k.duplicated(keep=False).sum()).sum())
+    tuning_seeds = set(pd.read_csv(out / "tuning.csv").seed)
+    reported = sets[~sets.seed.isin(tuning_seeds)]
+    tuned_on = sets[sets.seed.isin(tuning_seeds) & sets.set.isin(["validation", "training"])]
+    reported_test = set(reported[reported.set == "test"].key)
+    shared = int(tuned_on.key.isin(reported_test).sum())
+    first = counts.iloc[0]
+    sizes = ", ".join(f"{int(first[s])} {s}" for s in ("identification", "training", "validation", "test"))
     return [
-        f"Pose sets (`pose_sets.csv`, {counts.shape[0]} seeds): {sizes} poses per seed, every set disjoint from the"
-        f" others ({overlaps} poses shared between or within sets, compared to 1e-9 rad; `tests/test_pose_sets.py`"
-        " checks it). Training: 144 grid poses; test: 100 of the other grid poses and 200 poses drawn within the"
-        " grid's span; validation: the remaining grid poses and 100 more drawn poses; identification: 120 drawn"
-        " poses, so that no grid pose is both identified on and tested on (the paper drew identification, training"
-        " and test poses from the same 288, overlapping). Hyper-parameters are chosen on the validation poses of"
-        " the tuning seeds only (next section).",
+        f"Pose sets (`pose_sets.csv`: the paper table's seed, the report seeds and the tuning seeds, {counts.shape[0]}"
+        f" in all): {sizes} poses per seed, every set disjoint from the others within a seed ({overlaps} poses"
+        " shared, compared to 1e-9 rad; `tests/test_pose_sets.py` checks it). Training: 144 grid poses; test: 100"
+        " of the other grid poses and 200 poses drawn within the grid's span; validation: the remaining grid poses"
+        " and 100 more drawn poses; identification: 120 drawn poses, so that no grid pose is both identified on"
+        " and tested on (the paper drew identification, training and test poses from the same 288, overlapping)."
+        " Every seed uses the same 288-pose grid, so grid poses recur across seeds: of the tuning seeds'"
+        f" training and validation poses, {shared} are test poses of a reported seed, on a different robot with"
+        " different noise (the drawn poses never recur). The model-based methods are identified on the 120"
+        " identification poses only; the networks and the learned baselines learn from the 144 training poses'"
+        " optimisation targets, which were computed with the model identified on the 120: more measured poses"
+        " behind them.",
     ]
 
 
 def tuning_lines(out) -> list:
-    """The tuning: seeds, and the chosen candidate of every parameter with its validation error."""
+    """The tuning: seeds, criterion, and the chosen candidate of every parameter with its validation errors."""
+    from .tuning import CRITERION_MM_PER_RAD, read_tuned
+
     out = Path(out)
     df = pd.read_csv(out / "tuning.csv")
     seeds = sorted(df.seed.unique())
     scores = chosen_scores(out / "tuning.csv")
     counts = df.groupby("parameter").candidate.nunique()
+    chosen = df[df.chosen.astype(str).str.lower() == "true"].groupby("parameter", sort=False)
+    tuned = read_tuned(out / "tuning.csv")
     lines = [
         f"Every hyper-parameter below was chosen by `studies/tuning.py` (`tuning.csv`) on the validation poses of"
         f" the tuning seeds {', '.join(map(str, seeds))}, robots drawn like the report seeds'"
-        f" ({', '.join(map(str, pipeline.REPORT_SEEDS[:1]))}-{pipeline.REPORT_SEEDS[-1]}) and disjoint from them"
-        " and from the paper's table: the candidate of lowest mean position error on the validation poses over"
-        " those seeds. The baselines were tuned the same way as our methods.",
+        f" ({pipeline.REPORT_SEEDS[0]}-{pipeline.REPORT_SEEDS[-1]}) and disjoint from them and from the paper's"
+        " table: the candidate of lowest mean pose error over those seeds, the pose error being"
+        f" sqrt(|Δp|² + (L |Δr|)²) with L = {CRITERION_MM_PER_RAD:g} mm/rad (the position error of a point"
+        f" {CRITERION_MM_PER_RAD:g} mm from the flange at most), so that neither position nor orientation is given"
+        " up. Our methods and the practitioner's baselines are tuned alike; `pisigma` and `pisigma_lms` keep the"
+        " paper's settings (6 units, no weight decay) and the paper's methods its identification (Q = I), untuned."
+        f" The hybrid is built on the model-based baseline of lower validation error (`{tuned.hybrid_base}`), and"
+        " its candidates include no network at all (0 units). With 3 tuning seeds the differences between"
+        " neighbouring candidates are often within the seeds' spread.",
         "",
-        "| method | chosen | candidates | mean validation error (mm) |",
-        "|---|---|---|---|",
+        "| method | chosen | candidates | validation: pose error (mm) | position (mm) | orientation (deg) |",
+        "|---|---|---|---|---|---|",
     ]
     for parameter, (candidate, score) in scores.items():
-        lines.append(f"| `{parameter}` | {candidate} | {int(counts[parameter])} | {score:.4f} |")
+        part = chosen.get_group(parameter)
+        pos = float(part.validation_position_mm.mean()) if "validation_position_mm" in part else float("nan")
+        ori = float(part.validation_orientation_deg.mean()) if "validation_orientation_deg" in part else float("nan")
+        lines.append(f"| `{parameter}` | {candidate} | {int(counts[parameter])} | {score:.4f} | {pos:.4f} |"
+                     f" {ori:.4f} |")
     return lines
 
 
@@ -84,7 +108,8 @@ def verdict(row) -> str:
     lo, hi = row["difference_low"], row["difference_high"]
     if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0 <= hi:
         return "no detectable difference"
-    return "a lower" if hi < 0 else "a higher"
+    word = "a lower" if hi < 0 else "a higher"
+    return word + (" (not after Holm)" if row.get("p_holm", 0.0) > 0.05 else "")
 
 
 def seeds_lines(out) -> list:
@@ -122,34 +147,48 @@ def seeds_lines(out) -> list:
         f" mm on the grid test poses, against {paper_before:.2f} mm for the paper's robot (Table 2's errors) above.",
         "",
         f"The best of the practitioner's baselines (`kinematic_calibration_frames`, `compliance`, `polynomial_all`,"
-        f" `gp`, `mlp`), chosen by its validation error on the tuning seeds, is **`{best}`**; the hybrid is built"
-        f" on `{tuned.hybrid_base}` (chosen the same way). The networks and the hybrid against it, paired over the"
-        " seeds (`table3_seeds_differences.csv`; a verdict only where the 95 % interval of the difference"
+        f" `gp`, `mlp`), the one of lowest validation error on the tuning seeds, is **`{best}`**; the hybrid is"
+        f" built on `{tuned.hybrid_base}`, the model-based baseline of lower validation error, with"
+        f" {tuned.hybrid_hidden} summing units per network"
+        + (" (the tuning declined the network: the hybrid is its model alone)" if tuned.hybrid_hidden == 0 else "")
+        + ". The `compliance` baseline's gravity torque comes from the nominal geometry and the published masses"
+        " (Armstrong et al.), the same lumped-body form the simulation sags by; the drawn robots' masses differ from"
+        " the published ones by up to ±20 % and their centres of mass by up to ±20 mm, the paper table's robot's"
+        " do not. The networks and the hybrid against the best baseline, paired over the seeds"
+        " (`table3_seeds_differences.csv`; a verdict only where the 95 % interval of the difference"
         " excludes zero):",
         "",
     ]
     headline = [(m, best) for m in ("hybrid", "pisigma", "pisigma_ridge", "pisigma_lms")]
+    if tuned.hybrid_base != best:
+        headline.append(("hybrid", tuned.hybrid_base))
     for a, b in headline:  # the networks' and the hybrid's gains against the best baseline
-        for metric in ("grid_position_mean_mm", "offgrid_position_mean_mm"):
+        for metric in METRICS:
             s = _sentence(diffs, a, b, metric)
             if s:
                 lines.append(f"- {s}")
     lines += [
         "",
-        "Every comparison the study makes (`a` − `b` per seed: mean and 95 % interval; `a` / `b`: geometric mean"
-        " and interval; seeds where `a` is lower; the verdict follows the interval):",
+        "`optimisation` measures every pose it compensates (the paper's eq. 5 anchored on a measurement at q0),"
+        " so it is a bound on what a compensator can reach here, not a competitor of those that need no"
+        " measurement. Every comparison the study makes (`a` − `b` per seed: mean and 95 % interval; `a` / `b`:"
+        " geometric mean and interval; the seeds where `a` is lower; Holm's adjustment of the paired t-test's p"
+        f" over all {len(diffs)} comparisons; the verdict follows the interval):",
         "",
-        "| a | b | grid: a − b (mm) | a / b | lower | verdict | off the grid: a − b (mm) | a / b | lower | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for a, b in dict.fromkeys(zip(diffs.a, diffs.b)):  # the study's order (table3_seeds.comparisons)
-        cells = []
-        for metric in ("grid_position_mean_mm", "offgrid_position_mean_mm"):
-            r = diffs[(diffs.a == a) & (diffs.b == b) & (diffs.metric == metric)].iloc[0]
-            cells += [f"{r.difference:+.4f} [{r.difference_low:+.4f}, {r.difference_high:+.4f}]",
-                      f"{r.ratio:.3g} [{r.ratio_low:.3g}, {r.ratio_high:.3g}]", f"{int(r.wins)}/{int(r.n)}",
-                      verdict(r)]
-        lines.append(f"| `{a}` | `{b}` | " + " | ".join(cells) + " |")
+    for label, metrics in (("position (mm)", METRICS[:2]), ("orientation (deg)", METRICS[2:])):
+        lines += [f"| a | b | grid: a − b, {label} | a / b | lower | Holm p | verdict |"
+                  f" off the grid: a − b | a / b | lower | Holm p | verdict |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for a, b in dict.fromkeys(zip(diffs.a, diffs.b)):  # the study's order (table3_seeds.comparisons)
+            cells = []
+            for metric in metrics:
+                r = diffs[(diffs.a == a) & (diffs.b == b) & (diffs.metric == metric)].iloc[0]
+                cells += [f"{r.difference:+.4f} [{r.difference_low:+.4f}, {r.difference_high:+.4f}]",
+                          f"{r.ratio:.3g} [{r.ratio_low:.3g}, {r.ratio_high:.3g}]", f"{int(r.wins)}/{int(r.n)}",
+                          f"{r.p_holm:.2g}", verdict(r)]
+            lines.append(f"| `{a}` | `{b}` | " + " | ".join(cells) + " |")
+        lines.append("")
     return lines
 
 

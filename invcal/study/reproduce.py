@@ -10,7 +10,19 @@ import time
 from pathlib import Path
 
 from ..provenance import run_record, write_json
-from . import cost, explain, fig4, fig5, fig6, fig7_9, generalisation, table2, table3, table3_seeds, table4
+from . import (
+    cost,
+    explain,
+    fig4,
+    fig5,
+    fig6,
+    fig7_9,
+    generalisation,
+    table2,
+    table3,
+    table3_seeds,
+    table4,
+)
 from .report import write_report
 from .tuning import read_tuned
 
@@ -40,7 +52,7 @@ def reproduce(out="results", seed=1996, quick=False, stream=None, tuning=None) -
     try:
         try:
             shutil.copyfile(tuning, build / "tuning.csv")
-            written = [build / "tuning.csv"] + _run_all(build, seed, quick, stream, out)
+            written = _run_all(build, seed, quick, stream, out)
         except BaseException:
             print(file=stream, flush=True)  # end the progress line before the error or interruption
             raise
@@ -58,7 +70,7 @@ def reproduce(out="results", seed=1996, quick=False, stream=None, tuning=None) -
 
 
 def _run_all(build, seed, quick, stream, out):
-    written, seconds = [], {}
+    written, seconds = [build / "tuning.csv"], {}  # the hyper-parameters read, copied beside the results
     total = len(STUDIES) + 1
     for k, (name, module) in enumerate(STUDIES, start=1):
         print(f"[{k}/{total}] {name} ...", file=stream, end="", flush=True)

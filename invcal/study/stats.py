@@ -33,8 +33,8 @@ def paired(a, b, level=0.95) -> dict:
     dict
         ``n``, ``difference`` / ``difference_low`` / ``difference_high`` (mean of ``a - b`` and its
         t-interval), ``ratio`` / ``ratio_low`` / ``ratio_high`` (geometric mean of ``a / b`` and the
-        back-transformed t-interval of the mean log-ratio; NaN when a value is not positive) and
-        ``wins`` (seeds where ``a < b``).
+        back-transformed t-interval of the mean log-ratio; NaN when a value is not positive),
+        ``wins`` (seeds where ``a < b``) and ``p_value`` (two-sided paired t-test of ``a - b``).
     """
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape or a.ndim != 1:
@@ -44,8 +44,32 @@ def paired(a, b, level=0.95) -> dict:
         r, rlo, rhi = (float(np.exp(v)) for v in t_interval(np.log(a / b), level))
     else:
         r = rlo = rhi = float("nan")
+    diff = a - b
+    if a.size < 2:
+        p = float("nan")
+    elif np.all(diff == diff[0]):
+        p = 1.0 if diff[0] == 0 else 0.0
+    else:
+        p = float(scipy.stats.ttest_1samp(diff, 0.0).pvalue)
     return {"n": int(a.size), "difference": d, "difference_low": lo, "difference_high": hi,
-            "ratio": r, "ratio_low": rlo, "ratio_high": rhi, "wins": int(np.sum(a < b))}
+            "ratio": r, "ratio_low": rlo, "ratio_high": rhi, "wins": int(np.sum(a < b)), "p_value": p}
+
+
+def holm(p_values) -> np.ndarray:
+    """Holm's step-down adjustment of ``p_values`` (family-wise error over all of them), same order.
+
+    NaN stays NaN and does not count in the family.
+    """
+    p = np.asarray(p_values, dtype=float)
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(np.isfinite(p))
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m = order.size
+    running = 0.0
+    for k, i in enumerate(order):
+        running = max(running, min(1.0, (m - k) * p[i]))
+        out[i] = running
+    return out
 
 
 def _num(x, unit):
@@ -70,5 +94,10 @@ def comparison_sentence(a: str, b: str, c: dict, unit="mm", what="mean position 
         else:
             ratio = (f", {c['ratio']:.2g} times higher (interval {c['ratio_low']:.2g} to {c['ratio_high']:.2g})")
     verdict = "lower" if better else "higher"
+    holm = ""
+    if np.isfinite(c.get("p_holm", np.nan)):
+        holm = f"; Holm-adjusted p = {c['p_holm']:.2g}"
+        if c["p_holm"] > 0.05:
+            holm += ", not significant once every comparison of the study is accounted for"
     return (f"`{a}` has a {verdict} {what} than `{b}` over the {n} seeds: by {_num(abs(d), unit)}{ratio};"
-            f" `{a}` − `{b}` = {_num(d, unit)} ({interval}; `{a}` lower in {c['wins']} of {n}).")
+            f" `{a}` − `{b}` = {_num(d, unit)} ({interval}; `{a}` lower in {c['wins']} of {n}{holm}).")

@@ -21,11 +21,12 @@ Writes
 * ``table3_seeds_differences.csv``: the paired comparisons the report states
   (:func:`comparisons`; ``a - b`` and ``a / b`` with 95 % intervals, :func:`invcal.study.stats.paired`),
   the best baseline being the one of lowest validation error on the tuning seeds;
-* ``table3_crosscheck.csv``: per seed and training pose, IPOPT against LM
-  (``dq_max_rad``, ``position_difference_mm``, both statuses);
+* ``table3_crosscheck.csv``: per seed (the paper table's and every report
+  seed) and training pose, IPOPT against LM (``dq_max_rad``,
+  ``position_difference_mm``, both statuses);
 * ``pose_sets.csv``: ``seed, set, point_id, q1_rad ... q6_rad`` of every seed's
-  identification, training, validation and test poses, and those of the
-  paper's own table (``seed``, the default robot);
+  identification, training, validation and test poses, those of the paper's
+  own table (``seed``, the default robot) and those of the tuning seeds;
 * ``crosscheck.png`` and ``table3_seeds.json``.
 
 Seeds run in parallel processes (one per core).
@@ -43,11 +44,10 @@ import pandas as pd
 from ..compensate.optimisation import IpoptOptimisation
 from ..evaluate.accuracy import evaluate
 from ..measure.datasets import pose_set_rows, study_dataset
-from ..measure.simulation import SimulationConfig
 from . import pipeline
 from .common import write_record, write_rows
 from .plotting import figure, save
-from .stats import paired, t_interval
+from .stats import holm, paired, t_interval
 from .tuning import best_baseline, read_tuned
 
 GROUPS = ("grid", "offgrid")
@@ -66,19 +66,25 @@ def seed_results(seed, quick, tuned):
                       "orientation_mean_deg": float(np.mean(ori)),
                       "not_ok_count": int(np.sum(~res.success))}
             rows += [{"seed": seed, "method": method, "metric": f"{group}_{k}", "value": v} for k, v in values.items()]
-    # IPOPT against the batched LM on every training target
-    tr = cal.training
-    ipopt = IpoptOptimisation(cal.ident_ours.robot).compensate(data.desired[tr], data.q_nominal[tr],
-                                                               data.measurements.T[tr])
+    check = crosscheck_rows(cal, seed)
+    return rows, check, pose_set_rows(data, seed)
+
+
+def crosscheck_rows(cal, seed) -> list:
+    """IPOPT against the batched LM on every training target of ``cal``: one row per target."""
+    data, tr = cal.data, cal.training
+    ipopt = cal.compensators.get("optimisation")
+    if not isinstance(ipopt, IpoptOptimisation):
+        ipopt = IpoptOptimisation(cal.ident_ours.robot, weights=cal.fast_optimisation.weights)
+    res = ipopt.compensate(data.desired[tr], data.q_nominal[tr], data.measurements.T[tr])
     model = cal.ident_ours.robot
     p_lm = model.fk(data.q_nominal[tr] + cal.train_targets)[:, :3, 3]
-    p_ip = model.fk(ipopt.q)[:, :3, 3]
-    check = [{"seed": seed, "point_id": data.measurements.point_id[i],
-              "dq_max_rad": float(np.max(np.abs(ipopt.dq[k] - cal.train_targets[k]))),
-              "position_difference_mm": float(np.linalg.norm(p_ip[k] - p_lm[k])),
-              "ipopt_status": str(ipopt.status[k]), "lm_status": "converged"}
-             for k, i in enumerate(tr)]
-    return rows, check, pose_set_rows(data, seed)
+    p_ip = model.fk(res.q)[:, :3, 3]
+    return [{"seed": seed, "point_id": data.measurements.point_id[i],
+             "dq_max_rad": float(np.max(np.abs(res.dq[k] - cal.train_targets[k]))),
+             "position_difference_mm": float(np.linalg.norm(p_ip[k] - p_lm[k])),
+             "ipopt_status": str(res.status[k]), "lm_status": str(cal.train_status[k])}
+            for k, i in enumerate(tr)]
 
 
 def _map(args, workers):
@@ -106,9 +112,10 @@ def summary(df) -> list:
 def comparisons(tuned, best) -> list:
     """The paired comparisons ``(a, b)`` the report states: our methods against the best baseline, and more."""
     pairs = [("hybrid", best), ("pisigma", best), ("pisigma_ridge", best), ("pisigma_lms", best),
-             ("optimisation", best), ("hybrid", "pisigma"), ("hybrid", "pisigma_ridge"), ("hybrid", tuned.hybrid_base),
-             ("pisigma_ridge", "pisigma"), ("pisigma", "pisigma_lms"), ("polynomial_all", "pisigma"),
-             ("polynomial_all", "polynomial"), ("gp", "pisigma_ridge"), ("mlp", "pisigma_ridge"),
+             ("hybrid", tuned.hybrid_base), ("optimisation", best), ("hybrid", "pisigma"), ("hybrid", "pisigma_ridge"),
+             ("pisigma_ridge", "pisigma"), ("pisigma", "pisigma_lms"), ("polynomial_all", "pisigma_ridge"),
+             ("polynomial_all", "pisigma"), ("polynomial_all", "polynomial"), ("gp", "pisigma_ridge"),
+             ("mlp", "pisigma_ridge"), ("gp", best), ("mlp", best), ("polynomial_all", best),
              ("compliance", "kinematic_calibration_frames"), ("kinematic_calibration_frames", "kinematic_calibration"),
              ("hopfield", "kinematic_calibration"), ("newton_raphson", "kinematic_calibration")]
     return list(dict.fromkeys((a, b) for a, b in pairs if a != b))
@@ -122,6 +129,9 @@ def differences(df, pairs) -> list:
         table = df[df.metric == metric].pivot(index="seed", columns="method", values="value")
         for a, b in pairs:
             rows.append({"a": a, "b": b, "metric": metric, **paired(table[a].to_numpy(), table[b].to_numpy())})
+    # the family of every comparison the report states: Holm's adjustment over all of them
+    for row, p in zip(rows, holm([r["p_value"] for r in rows])):
+        row["p_holm"] = float(p)
     return rows
 
 
@@ -133,9 +143,11 @@ def compute(out, seed=pipeline.PAPER_SEED, quick=False, tuned=None, seeds=None, 
     workers = min(len(seeds), os.cpu_count() or 1) if workers is None else workers
     parts = _map([(s, quick, tuned) for s in seeds], workers)
     rows = [r for p in parts for r in p[0]]
-    check = [r for p in parts for r in p[1]]
-    paper_data = study_dataset(seed, SimulationConfig())
-    poses = pose_set_rows(paper_data) + [r for p in parts for r in p[2]]
+    paper = pipeline.run(seed, quick, tuned)  # the paper table's run (cached when Table 3 ran first)
+    check = crosscheck_rows(paper, seed) + [r for p in parts for r in p[1]]
+    tuning_sets = [pose_set_rows(study_dataset(s, pipeline.seed_config(s)), s)
+                   for s in (pipeline.TUNING_SEEDS[:1] if quick else pipeline.TUNING_SEEDS)]
+    poses = pose_set_rows(paper.data) + [r for p in parts for r in p[2]] + [r for t in tuning_sets for r in t]
     df = pd.DataFrame(rows)
     best = best_baseline(tuning_path)
     return [
@@ -147,11 +159,11 @@ def compute(out, seed=pipeline.PAPER_SEED, quick=False, tuned=None, seeds=None, 
         write_record(out, "table3_seeds", list(seeds), {
             "quick": quick, "report_seeds": list(seeds), "paper_seed": seed,
             "tuned": tuned.to_dict(), "methods": list(pipeline.METHODS),
-            "best_baseline": best, "best_baseline_rule": "lowest mean validation_mm of the chosen candidates in "
+            "best_baseline": best, "hybrid_base": tuned.hybrid_base, "best_baseline_rule": "lowest mean validation_mm of the chosen candidates in "
                                                            "tuning.csv among the practitioner's baselines",
             "robot_draw": "invcal.measure.robot_draws.drawn_config, stream [seed, 11]",
-            "test_poses": {"grid": int(paper_data.subsets.test.size),
-                           "offgrid": int(paper_data.subsets.test_offgrid.size)},
+            "test_poses": {"grid": int(paper.data.subsets.test.size),
+                           "offgrid": int(paper.data.subsets.test_offgrid.size)},
         }),
     ]
 

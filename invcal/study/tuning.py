@@ -5,10 +5,20 @@ validation poses (:func:`invcal.measure.datasets.study_dataset`: the 44 grid
 poses neither trained nor tested on, and 100 poses drawn within the grid's
 span) of the robots of :data:`~invcal.study.pipeline.TUNING_SEEDS`, which no
 reported table or figure uses. The criterion ``validation_mm`` is the mean
-position error on the true robot over those 144 poses; the chosen candidate
-is the one with the lowest mean of ``validation_mm`` over the tuning seeds.
+over those 144 poses of the pose error on the true robot,
+``sqrt(|Δp|² + (L |Δr|)²)`` with ``L = CRITERION_MM_PER_RAD`` (100 mm/rad:
+the position error of a point 100 mm from the flange, a typical tool, at
+most), so that neither position nor orientation is given up; its two parts
+are written beside it (``validation_position_mm``,
+``validation_orientation_deg``). The chosen candidate is the one with the
+lowest mean of ``validation_mm`` over the tuning seeds.
 
-What is tuned, per method (the candidates in :func:`candidates`):
+What is tuned, in three stages (the candidates in :func:`candidates`):
+
+1. ``optimisation``: the balance ``L`` of the ``Q`` of our identification and
+   of the optimisation (eq. 5), whose solutions are Table 3's
+   ``optimisation`` and every network's training targets;
+2. with that ``L``:
 
 * ``kinematic_calibration_frames``, ``compliance``: the balance ``L`` of the
   identification's ``Q``;
@@ -17,19 +27,20 @@ What is tuned, per method (the candidates in :func:`candidates`):
 * ``gp``: the kernel family (its length scales and noise are fitted by
   marginal likelihood in each fit);
 * ``mlp``: hidden layers and weight decay;
-* ``hybrid``: its model-based part (the better of the two model-based
-  baselines, each with its chosen ``L``), summing units and weight decay;
+3. ``hybrid``: on the better of the two model-based baselines (lower
+   validation error with its chosen ``L``), its network's summing units
+   (``0``: no network, the model alone, so the tuning can decline the
+   network) and weight decay;
 * ``hopfield_tuned`` (Figs. 7-9): ``Λ``, on a validation path through the
   wrist singularity of each tuning robot (random arm joints, θ5 from -45° to
   45°; ``validation_mm`` the mean position error along it).
 
 Not tuned, because they are the paper's settings: ``pisigma`` and
-``pisigma_lms`` (6 units), Hopfield and Newton-Raphson of Table 3, the
-paper's identification; and the optimisation, which has no free setting but
-its ``Q`` (ours, ``L = 500 mm/rad``, also for the training targets).
+``pisigma_lms`` (6 units, no weight decay), Hopfield and Newton-Raphson of
+Table 3, the paper's identification (``Q = I``).
 
-Writes ``tuning.csv`` (``seed, parameter, candidate, validation_mm, chosen``)
-and ``tuning.json``. Not part of ``invcal reproduce``: the reporting studies
+Writes ``tuning.csv`` (``seed, parameter, candidate, validation_mm, chosen,
+validation_position_mm, validation_orientation_deg``) and ``tuning.json``. Not part of ``invcal reproduce``: the reporting studies
 read the chosen values from ``tuning.csv`` (:func:`read_tuned`).
 """
 
@@ -45,15 +56,18 @@ import numpy as np
 
 from ..compensate.hopfield import Hopfield
 from ..measure.datasets import study_dataset
-from ..model.pose import position_error_mm
+from ..model.pose import orientation_error_deg, position_error_mm
 from ..model.puma560 import puma560
 from . import pipeline
 from .common import write_record, write_rows
 
 COLUMNS = ("seed", "parameter", "candidate", "validation_mm", "chosen")
-#: Tuned one after another: the hybrid's candidates use the model-based baselines' chosen ``L``.
-STAGES = (("kinematic_calibration_frames", "compliance", "pisigma_ridge", "polynomial_all", "gp", "mlp",
-           "hopfield_tuned"), ("hybrid",))
+#: Tuned one after another: the training targets use the chosen optimisation ``L``; the hybrid the better
+#: model-based baseline with its chosen ``L``.
+STAGES = (("optimisation",), ("kinematic_calibration_frames", "compliance", "pisigma_ridge", "polynomial_all",
+                              "gp", "mlp", "hopfield_tuned"), ("hybrid",))
+#: The criterion's weight of orientation (mm/rad): a tool point 100 mm from the flange.
+CRITERION_MM_PER_RAD = 100.0
 
 
 def candidates(quick=False) -> dict:
@@ -63,22 +77,24 @@ def candidates(quick=False) -> dict:
     L = (10.0, 50.0, 500.0) if quick else (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 2000.0)
     ridges = (0.03, 0.3) if quick else (1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
     grid = {
+        "optimisation": [{"optimisation_L": v} for v in L],
         "kinematic_calibration_frames": [{"kinematic_calibration_frames_L": v} for v in L],
         "compliance": [{"compliance_L": v} for v in L],
         "pisigma_ridge": [{"pisigma_ridge": v} for v in ridges],
         "polynomial_all": [{"polynomial_order": k, "polynomial_ridge": r}
-                           for k in ((2, 3) if quick else (1, 2, 3, 4))
-                           for r in ((0.0, 1e-2) if quick else (0.0, 1e-4, 1e-3, 1e-2, 1e-1))],
+                           for k in ((2, 3) if quick else (1, 2, 3, 4, 5))
+                           for r in ((0.0, 1e-2) if quick else (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0))],
         "gp": [{"gp_kernel": k} for k in (("rbf", "matern52") if quick else ("rbf", "matern32", "matern52"))],
         "mlp": [{"mlp_hidden": h, "mlp_alpha": a}
-                for h in (((16,),) if quick else ((16,), (32,), (64,), (32, 32)))
-                for a in ((1e-2, 1.0) if quick else (1e-4, 1e-2, 1.0, 10.0))],
+                for h in (((16,),) if quick else ((16,), (32,), (64,), (128,), (32, 32), (64, 64)))
+                for a in ((1e-2, 1.0) if quick else (1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0))],
         "hopfield_tuned": [{"hopfield_lambda": v}
                            for v in ((1e-3, 1e-2, 1e-1) if quick else
                                      (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5))],
     }
-    grid["hybrid"] = [{"hybrid_base": b, "hybrid_hidden": h, "hybrid_ridge": r} for b in pipeline.MODEL_BASELINES
-                      for h in ((2,) if quick else (1, 2, 4, 6)) for r in ridges]
+    # the base is fixed in stage 3 (the better model-based baseline); no network has no ridge
+    grid["hybrid"] = [{"hybrid_hidden": 0, "hybrid_ridge": 0.0}] + [
+        {"hybrid_hidden": h, "hybrid_ridge": r} for h in ((2,) if quick else (1, 2, 4, 6)) for r in ridges]
     return grid
 
 
@@ -135,22 +151,28 @@ def _hopfield_scores(seed, options):
                         mu=pipeline.PAPER_HOPFIELD["mu"])
         res = comp.compensate(T, q0)
         q = q0 + np.nan_to_num(res.dq, nan=0.0)
-        scores.append(float(np.mean(position_error_mm(T, actual.fk(q)))))
+        scores.append(_scores(position_error_mm(T, actual.fk(q)), orientation_error_deg(T, actual.fk(q))))
     return scores
 
 
-def _validation_mm(cal, method):
+def _scores(pos_mm, ori_deg) -> tuple:
+    """``(validation_mm, position mean mm, orientation mean deg)`` of per-pose errors."""
+    pose = np.sqrt(pos_mm**2 + (CRITERION_MM_PER_RAD * np.radians(ori_deg)) ** 2)
+    return float(np.mean(pose)), float(np.mean(pos_mm)), float(np.mean(ori_deg))
+
+
+def _validation(cal, method) -> tuple:
     data = cal.data
     index = np.concatenate([data.subsets.validation, data.subsets.validation_offgrid])
-    pos, _ = cal.errors(method, index)
-    return float(np.mean(pos))
+    return _scores(*cal.errors(method, index))
 
 
 def tune_seed(seed, quick, stage, base: pipeline.Tuned) -> list:
     """Rows of ``tuning.csv`` for one tuning seed and one stage (without ``chosen``)."""
-    prep = pipeline.prepare(study_dataset(seed, pipeline.seed_config(seed)), seed, quick)
+    data = study_dataset(seed, pipeline.seed_config(seed))
     rows = []
-    models = {}  # the hybrid's model-based parts, built once per seed with their chosen L
+    prep = None if stage == 0 else pipeline.prepare(data, seed, quick, optimisation_L=base.optimisation_L)
+    model = None  # stage 3: the hybrid's model-based part, built once per seed with its chosen L
     for parameter in STAGES[stage]:
         options = candidates(quick)[parameter]
         if parameter == "hopfield_tuned":
@@ -159,17 +181,29 @@ def tune_seed(seed, quick, stage, base: pipeline.Tuned) -> list:
             scores = []
             for values in options:
                 tuned = base.replace(**values)
+                if parameter == "optimisation":  # the targets change with L: prepared per candidate
+                    prep = pipeline.prepare(data, seed, quick, optimisation_L=tuned.optimisation_L)
                 reuse = {}
                 if parameter == "hybrid":
-                    if tuned.hybrid_base not in models:
-                        models[tuned.hybrid_base] = pipeline.build(prep, (tuned.hybrid_base,), tuned).compensators[
-                            tuned.hybrid_base]
-                    reuse = {tuned.hybrid_base: models[tuned.hybrid_base]}
+                    if model is None:
+                        model = pipeline.build(prep, (tuned.hybrid_base,), tuned).compensators[tuned.hybrid_base]
+                    reuse = {tuned.hybrid_base: model}
                 cal = pipeline.build(prep, (parameter,), tuned, reuse=reuse)
-                scores.append(_validation_mm(cal, parameter))
-        rows += [{"seed": seed, "parameter": parameter, "candidate": candidate_label(v), "validation_mm": s}
-                 for v, s in zip(options, scores)]
+                scores.append(_validation(cal, parameter))
+        rows += [{"seed": seed, "parameter": parameter, "candidate": candidate_label(v), "validation_mm": sc[0],
+                  "validation_position_mm": sc[1], "validation_orientation_deg": sc[2]}
+                 for v, sc in zip(options, scores)]
     return rows
+
+
+def _chosen_mean(rows, parameter) -> float:
+    """Mean ``validation_mm`` over the seeds of ``parameter``'s chosen candidate (rows with ``chosen``)."""
+    return float(np.mean([r["validation_mm"] for r in rows if r["parameter"] == parameter and r["chosen"]]))
+
+
+def better_model(means: dict) -> str:
+    """The model-based baseline the hybrid is built on: the lower mean validation error of its chosen setting."""
+    return min(pipeline.MODEL_BASELINES, key=lambda m: means[m])
 
 
 def choose(rows) -> dict:
@@ -211,17 +245,23 @@ def compute(out, seed=None, quick=False, seeds=pipeline.TUNING_SEEDS, workers=No
               f"{', '.join(map(str, seeds))}, {workers} process(es) ...", file=sys.stderr, flush=True)
         stage_rows = [r for part in _map(tune_seed, [(s, quick, stage, tuned) for s in seeds], workers) for r in part]
         chosen = choose(stage_rows)
-        for parameter, label in chosen.items():
+        for label in chosen.values():
             tuned = tuned.replace(**parse_candidate(label))
-        for r in stage_rows:
-            r["chosen"] = r["candidate"] == chosen[r["parameter"]]
+        # the columns in COLUMNS' order, then the criterion's two parts
+        stage_rows = [{**{k: r[k] for k in COLUMNS if k != "chosen"}, "chosen": r["candidate"] == chosen[r["parameter"]],
+                       **{k: v for k, v in r.items() if k not in COLUMNS}} for r in stage_rows]
         rows += stage_rows
+        if "compliance" in STAGES[stage]:  # the hybrid is built on the better model-based baseline
+            tuned = tuned.replace(hybrid_base=better_model(
+                {m: _chosen_mean(stage_rows, m) for m in pipeline.MODEL_BASELINES}))
     out = Path(out)
     return [write_rows(out / "tuning.csv", rows),
             write_record(out, "tuning", list(seeds), {"quick": quick, "tuning_seeds": list(seeds),
                                                      "report_seeds": list(pipeline.REPORT_SEEDS),
                                                      "paper_seed": pipeline.PAPER_SEED,
-                                                     "criterion": "mean position error (mm) on the validation poses",
+                                                     "criterion": "mean pose error sqrt(|dp|^2 + (L |dr|)^2) on the validation poses, L = "
+                                                                  f"{CRITERION_MM_PER_RAD:g} mm/rad",
+                                                     "hybrid_base": tuned.hybrid_base,
                                                      "candidates": {k: [candidate_label(v) for v in c]
                                                                     for k, c in candidates(quick).items()},
                                                      "chosen": tuned.to_dict()})]
@@ -276,8 +316,11 @@ def read_tuned(path) -> pipeline.Tuned:
                     raise TuningFileError(f"{path}, row {k}, column 'chosen': a second chosen candidate for "
                                           f"{row['parameter']!r} ({row['candidate']!r}, after {previous!r})")
     tuned = pipeline.Tuned()
-    for parameter, label in chosen.items():
+    for label in chosen.values():
         tuned = tuned.replace(**parse_candidate(label))
+    scores = chosen_scores(path)
+    if all(m in scores for m in pipeline.MODEL_BASELINES):
+        tuned = tuned.replace(hybrid_base=better_model({m: scores[m][1] for m in pipeline.MODEL_BASELINES}))
     return tuned
 
 

@@ -82,6 +82,10 @@ def summarise_weights(csv: Path, out: Path):
         " simulated robot), for the position/orientation balance L of Q = diag(1, 1, 1, L², L², L²) and the"
         " regularisation Λ = λ I.",
         "",
+        "An exploration on the paper table's seed and its test poses: no reported table or figure takes a"
+        " setting from it (their hyper-parameters are chosen on validation poses of tuning seeds,"
+        " `results/tuning.csv`); the recommendation below is for a user's own robot.",
+        "",
     ]
     if len(paper):
         p = paper.iloc[0]
@@ -173,6 +177,9 @@ def summarise_workspace(csv: Path, out: Path):
     useless = [s for s in scales if at(s, "pisigma") >= at(s, "kinematic_calibration")]
     harmful = [s for s in scales if at(s, "pisigma") >= at(s, "before")]
     lines = ["# Sweep `workspace`: how local must the network's area be?", "",
+             "An exploration on the paper table's seed and its test poses, with the library's default"
+             " hyper-parameters: no reported table or figure takes a setting from it (theirs are chosen on"
+             " tuning seeds, `results/tuning.csv`).", "",
              "The calibration area scaled from a quarter of the paper's to the whole reachable workspace (poses the"
              " arm cannot reach in the centre's configuration are dropped; the subsets keep the paper's fractions);"
              " errors on the simulated robot at the test poses.", ""]
@@ -266,6 +273,7 @@ def summarise_noise(csv: Path, out: Path):
         return float(part[(part[col] == value) & (part.method == method)].position_mean_mm.iloc[0])
 
     lines = ["# Sweep `noise`: measurement noise and non-geometric errors", "",
+             "An exploration with the library's default hyper-parameters, not a reported table.", "",
              "CMM noise (position σ; orientation σ / 100 mm) and the magnitude of the gravity sag and transmission"
              " error (× the default); errors on the simulated robot at the test poses.", ""]
     lines += table(noise, "cmm_position_sigma_mm", "CMM σ (mm)") + [""]
