@@ -145,8 +145,10 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         f"| repeatability | {cfg['repeatability_sigma_rad'] * 1e6:g} µrad per joint per move |",
         f"| CMM noise | {cfg['cmm_position_sigma_mm'] * 1e3:g} µm, {cfg['cmm_orientation_sigma_rad'] * 1e6:g} µrad |",
         "",
-        "Tuned to the paper: the stiffness, the registration error and the cube's misalignment, so that the"
-        " paper's protocol gives its 'before' errors (Table 3) and its 0.50 mm identification residual. Chosen"
+        "Tuned to the paper: the stiffness, the registration error and the cube's misalignment, chosen when the"
+        " identification poses were grid poses (as the paper's) so that the paper's protocol gave its 'before'"
+        " errors (Table 3) and its 0.50 mm identification residual; with the identification poses now drawn"
+        f" off the grid, disjoint from the test poses, the residual is {after_paper:.2f} mm (Table 2). Chosen"
         " for the physics, and consequential: the non-geometric errors are smooth in the joint angles (gravity"
         " sag; the once-per-revolution error of an eccentric output gear). Errors that vary fast with the joint"
         " angles (gear-mesh harmonics, tens of cycles per revolution) could be learnt by no network from 144"
@@ -156,7 +158,7 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "The calibration area (`invcal.measure.area.CalibrationArea`): 200 x 400 x 200 mm and 45° x 90° x 135° (y-x'-z''"
         " Cardan angles about the centre flange frame), 3 x 4 x 3 x 2 x 2 x 2 = 288 poses at cell centres, around"
         " the nominal pose at q = (25, -170, -10, 90, -68, 175)°, RIGHT-ABOVE-UP. The paper does not say where its"
-        " area was; this centre keeps every pose 9° inside the joint limits and 54° from the wrist singularity."
+        " area was; this centre keeps every pose 9° inside the joint limits and 54° from the wrist singularity.",
         "",
         *protocol_lines(out),
         "",
@@ -196,7 +198,7 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         f" {np.degrees(t2[t2.unit == 'rad'].difference.abs().max()):.2f}°, because the identification absorbs the"
         " non-geometric errors (sag, transmission error, base and tool misregistration) into distorted parameters:"
         " identified parameters fit the data, not the robot. This is the paper's argument against kinematic"
-        " calibration alone, and why the residual stays at the paper's 0.5 mm.",
+        f" calibration alone, and why the residual stays at {after_paper:.2f} mm (the paper's 0.50 mm).",
         "",
         "## Table 3: compensation on 100 test poses",
         "",

@@ -1,7 +1,9 @@
 """Table 2 and section 2.1: identification of the D-H errors, and why it is not enough.
 
-The paper's protocol on the simulated robot: 120 of the 288 grid poses,
-measured once each, identify the D-H errors; the paper reports the mean
+The paper's protocol on the simulated robot: 120 poses, measured once each,
+identify the D-H errors (the paper drew them from its 288 grid poses; here
+they are drawn within the grid's span, disjoint from the grid's test poses:
+:func:`invcal.measure.datasets.study_dataset`); the paper reports the mean
 position error on those poses falling from 4.3710 to 0.5033 mm, a linear
 least-squares method failing on a singular identification Jacobian, and
 about 1000 quasi-Newton iterations.
@@ -22,7 +24,7 @@ from ..identify.identification import (
     identify,
     identify_linear,
 )
-from ..measure.datasets import simulate_dataset
+from ..measure.datasets import study_dataset
 from ..model.parameters import N_COLUMNS, link_columns
 from ..model.pose import pose_error
 from ..model.puma560 import TABLE2_ERRORS, puma560
@@ -58,7 +60,7 @@ def run_identifications(data):
 
 
 def compute(out, seed, quick=False):
-    data = simulate_dataset(seed)
+    data = study_dataset(seed)  # the pose sets of Table 3: identification disjoint from test
     runs = run_identifications(data)
     test = data.measurements.subset(data.subsets.test)
     written = []
