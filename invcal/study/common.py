@@ -60,3 +60,40 @@ def run_main(module, description, argv=None):
         written = list(written) + list(module.plot(out))
     for path in written:
         print(f"wrote {path}")
+
+
+def _ignore_sigint():
+    """Worker initializer: Ctrl-C is the parent's to handle (it terminates the workers)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def parallel_map(function, args, workers) -> list:
+    """``[function(*a) for a in args]``, in ``workers`` processes when more than one (results in order).
+
+    Each call must be independent and seeded by its arguments, so the results do not depend on
+    ``workers``. The workers ignore Ctrl-C; on Ctrl-C or an error in a call the parent terminates them
+    at once (no queued call runs on) and raises.
+    """
+    args = list(args)
+    if workers <= 1 or len(args) <= 1:
+        return [function(*a) for a in args]
+    import multiprocessing
+
+    pool = multiprocessing.get_context().Pool(min(workers, len(args)), initializer=_ignore_sigint)
+    try:
+        pending = pool.starmap_async(function, args, chunksize=1)
+        while True:
+            try:
+                out = pending.get(timeout=0.2)  # wake up so that Ctrl-C reaches this process at once
+                break
+            except multiprocessing.TimeoutError:
+                continue
+        pool.close()
+        pool.join()
+        return out
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise

@@ -10,8 +10,8 @@ from __future__ import annotations
 import pandas as pd
 
 from .common import write_record, write_rows
-from .tuning import run_tuned
 from .plotting import figure, legend_below, save
+from .tuning import run_tuned
 
 #: The paper's target: the joint transducers' resolution (deg).
 TRANSDUCER_RESOLUTION_DEG = 0.1

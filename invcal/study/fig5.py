@@ -11,8 +11,8 @@ import pandas as pd
 
 from ..evaluate.accuracy import evaluate
 from .common import write_record, write_rows
-from .tuning import run_tuned
 from .plotting import COLOURS, figure, legend_below, save
+from .tuning import run_tuned
 
 SHOWN = ("before", "pisigma_lms", "pisigma", "optimisation")
 LABELS = {"before": "before compensation", "pisigma_lms": "after the network (paper's LMS)",

@@ -95,9 +95,9 @@ def plot(out):
     floor, where only rounding is left, is drawn at the floor as a ``v``; the legend, one entry per meaning,
     sits below the axes with room for all of it.
     """
-    from matplotlib.lines import Line2D
-
     import json
+
+    from matplotlib.lines import Line2D
 
     df = pd.read_csv(out / "fig7_9.csv")
     labels_m = method_labels(json.loads((out / "fig7_9.json").read_text())["config"]["tuned_lambda"])

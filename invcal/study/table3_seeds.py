@@ -35,7 +35,6 @@ Seeds run in parallel processes (one per core).
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +44,7 @@ from ..compensate.optimisation import IpoptOptimisation
 from ..evaluate.accuracy import evaluate
 from ..measure.datasets import pose_set_rows, study_dataset
 from . import pipeline
-from .common import write_record, write_rows
+from .common import parallel_map, write_record, write_rows
 from .plotting import figure, save
 from .stats import holm, paired, t_interval
 from .tuning import best_baseline, read_tuned
@@ -85,19 +84,6 @@ def crosscheck_rows(cal, seed) -> list:
              "position_difference_mm": float(np.linalg.norm(p_ip[k] - p_lm[k])),
              "ipopt_status": str(res.status[k]), "lm_status": str(cal.train_status[k])}
             for k, i in enumerate(tr)]
-
-
-def _map(args, workers):
-    if workers <= 1:
-        return [seed_results(*a) for a in args]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(seed_results, *a) for a in args]
-        try:
-            return [f.result() for f in futures]
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
 
 
 def summary(df) -> list:
@@ -141,7 +127,7 @@ def compute(out, seed=pipeline.PAPER_SEED, quick=False, tuned=None, seeds=None, 
     tuned = read_tuned(tuning_path) if tuned is None else tuned
     seeds = tuple(pipeline.REPORT_SEEDS[:2] if quick else pipeline.REPORT_SEEDS) if seeds is None else tuple(seeds)
     workers = min(len(seeds), os.cpu_count() or 1) if workers is None else workers
-    parts = _map([(s, quick, tuned) for s in seeds], workers)
+    parts = parallel_map(seed_results, [(s, quick, tuned) for s in seeds], workers)
     rows = [r for p in parts for r in p[0]]
     paper = pipeline.run(seed, quick, tuned)  # the paper table's run (cached when Table 3 ran first)
     check = crosscheck_rows(paper, seed) + [r for p in parts for r in p[1]]

@@ -49,7 +49,6 @@ from __future__ import annotations
 import csv
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +58,7 @@ from ..measure.datasets import study_dataset
 from ..model.pose import orientation_error_deg, position_error_mm
 from ..model.puma560 import puma560
 from . import pipeline
-from .common import write_record, write_rows
+from .common import parallel_map, write_record, write_rows
 
 COLUMNS = ("seed", "parameter", "candidate", "validation_mm", "chosen")
 #: Tuned one after another: the training targets use the chosen optimisation ``L``; the hybrid the better
@@ -218,19 +217,6 @@ def choose(rows) -> dict:
     return chosen
 
 
-def _map(function, args, workers):
-    if workers <= 1:
-        return [function(*a) for a in args]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(function, *a) for a in args]
-        try:
-            return [f.result() for f in futures]
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
-
-
 def compute(out, seed=None, quick=False, seeds=pipeline.TUNING_SEEDS, workers=None):
     """Tune every hyper-parameter on ``seeds``; writes ``tuning.csv`` and ``tuning.json``."""
     seeds = tuple(seeds[:2] if quick else seeds)
@@ -243,7 +229,7 @@ def compute(out, seed=None, quick=False, seeds=pipeline.TUNING_SEEDS, workers=No
         total = sum(len(candidates(quick)[p]) for p in STAGES[stage])
         print(f"tuning stage {stage + 1}/{len(STAGES)}: {', '.join(STAGES[stage])} ({total} candidates) on seeds "
               f"{', '.join(map(str, seeds))}, {workers} process(es) ...", file=sys.stderr, flush=True)
-        stage_rows = [r for part in _map(tune_seed, [(s, quick, stage, tuned) for s in seeds], workers) for r in part]
+        stage_rows = [r for part in parallel_map(tune_seed, [(s, quick, stage, tuned) for s in seeds], workers) for r in part]
         chosen = choose(stage_rows)
         for label in chosen.values():
             tuned = tuned.replace(**parse_candidate(label))
