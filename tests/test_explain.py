@@ -109,11 +109,29 @@ def test_lms_attribution_bounds(results, cal):
     assert value(df, "lms_joints", "lms_joint_1", "lever_mm_per_deg") > 1.0
 
 
-def test_drift_fractions(results):
+def test_the_drift_formula_is_the_simulated_robots(cal):
+    """Question 4 moves every measured position by the drift d (a pure translation of the measuring frame);
+    the simulated robot with that drift gives the same 'before' errors (noise-free; 1e-9 mm, rounding)."""
+    from invcal.measure.simulation import SimulatedRobot
+    from invcal.model.pose import position_error_mm
+    from invcal.study import table4
+
+    data = cal.data
+    pick = explain.table4_poses(cal)
+    e = cal.truth(data.q_nominal[pick])[:, :3, 3] - data.desired[pick][:, :3, 3]
+    length = float(np.linalg.norm(table4.DRIFT_POSITION_MM))
+    for u in np.random.default_rng(0).normal(size=(3, 3)):
+        d = length * u / np.linalg.norm(u)
+        robot = SimulatedRobot(data.robot.config.replace(drift_position_mm=tuple(d)), data.robot.nominal)
+        simulated = position_error_mm(data.desired[pick], robot.measured_frame(data.q_nominal[pick]))
+        np.testing.assert_allclose(simulated, np.linalg.norm(e + d, axis=1), rtol=0, atol=1e-9)
+
+
+def test_rotation_drift_has_the_stated_mean_displacement(results):
     df = frame(results)
     low = value(df, "table4_before_drift", "random_directions", "lower_fraction")
     high = value(df, "table4_before_drift", "random_directions", "higher_fraction")
-    assert 0.0 <= low <= 1.0 and low + high == pytest.approx(1.0)
+    assert 0.0 < low < 1.0 and 0.0 < high < 1.0  # both signs occur: the direction decides
     assert value(df, "table4_optimisation_sd", "rotation_drift", "displacement_mean_mm") == pytest.approx(1.0, rel=1e-3)
 
 
@@ -153,9 +171,9 @@ def test_lms_and_table4_words_flip(results, tmp_path):
         ("table4_optimisation_sd", "repeatability_only", "position_sd_median_mm"): 0.1416,
     })
     lms, before4, sd4 = explain.explanation_lines(out)[2:5]
-    assert "joint 5 makes most of the position error" in lms
+    assert "joint 5 makes most of it" in lms
     assert "drift lowers it to" in before4
-    assert "happens to point against the errors" in before4 and "hardly consistent" in before4
+    assert "points against the errors" in before4 and "hardly consistent" in before4
     assert "Of the three, the specified repeatability alone gives the spread nearest" in sd4
 
 

@@ -37,3 +37,10 @@ def test_the_sentence_follows_the_interval():
     tie = paired(np.array([1.0, 2.0, 1.0, 2.0]), np.array([2.0, 1.0, 2.0, 1.0]))
     assert "do not differ detectably" in comparison_sentence("x", "y", tie) and "includes zero" in \
         comparison_sentence("x", "y", tie)
+
+
+def test_no_verdict_when_holm_says_no():
+    c = paired(np.array([1.0, 1.1, 0.9, 1.0]), np.array([2.0, 2.1, 1.9, 2.2]))
+    assert "has a lower" in comparison_sentence("x", "y", {**c, "p_holm": 0.01})
+    s = comparison_sentence("x", "y", {**c, "p_holm": 0.3})
+    assert "do not differ detectably" in s and "excludes zero" in s and "Holm-adjusted p = 0.3" in s

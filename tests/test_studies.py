@@ -117,3 +117,12 @@ def test_every_study_records_the_tuned_values_it_read(results):
     assert json.loads((results / "fig7_9.json").read_text())["config"]["tuned_lambda"] == tuned["hopfield_lambda"]
     assert (results / "tuning.csv").read_bytes() == Path(TUNING).read_bytes()
     assert "tuning.csv" in json.loads((results / "reproduce.json").read_text())["files"]
+
+
+def test_the_optimisation_uses_the_tuned_identification_weight(results):
+    from invcal.study.tuning import read_tuned
+
+    tuned = read_tuned(TUNING)
+    cal = pipeline.run(SEED, True, tuned)
+    assert cal.compensators["optimisation"].weights.balance_mm_per_rad == tuned.optimisation_L
+    assert cal.fast_optimisation.weights.balance_mm_per_rad == tuned.optimisation_L

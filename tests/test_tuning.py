@@ -68,3 +68,39 @@ def test_the_criterion_weighs_position_and_orientation(tuned_folder):
     # the mean of sqrt(p² + (L r)²) lies between the larger of the two means and their sum (triangle inequality)
     pos, ori = df.validation_position_mm, L * np.radians(df.validation_orientation_deg)
     assert (df.validation_mm >= np.maximum(pos, ori) - 1e-12).all() and (df.validation_mm <= pos + ori + 1e-12).all()
+
+
+def test_candidates_are_scored_on_validation_poses_only(monkeypatch):
+    """Every error the tuning computes is on the validation poses (grid and drawn), never a test pose."""
+    seen = []
+    original = pipeline.Calibration.errors
+
+    def spy(self, name, index):
+        seen.append((self.data.subsets, np.asarray(index)))
+        return original(self, name, index)
+
+    monkeypatch.setattr(pipeline.Calibration, "errors", spy)
+    tuning.tune_seed(3001, True, 0, pipeline.Tuned())
+    assert seen
+    for subsets, index in seen:
+        allowed = np.concatenate([subsets.validation, subsets.validation_offgrid])
+        assert np.isin(index, allowed).all()
+        assert not np.isin(index, np.concatenate([subsets.test, subsets.test_offgrid, subsets.training,
+                                                  subsets.identification])).any()
+
+
+def test_no_network_hybrid_scores_as_its_model(tuned_folder):
+    """The 0-unit hybrid is its model-based part: the same validation errors, seed by seed."""
+    df = pd.read_csv(tuned_folder / "tuning.csv")
+    base = tuning.read_tuned(tuned_folder).hybrid_base
+    alone = df[(df.parameter == "hybrid") & (df.candidate == "hybrid_hidden=0 hybrid_ridge=0.0")].set_index("seed")
+    model = df[(df.parameter == base) & df.chosen].set_index("seed")
+    for col in ("validation_mm", "validation_position_mm", "validation_orientation_deg"):
+        np.testing.assert_array_equal(alone[col].to_numpy(), model.loc[alone.index, col].to_numpy())
+
+
+def test_the_record_names_the_hybrid_base_read_back(tuned_folder):
+    import json
+
+    record = json.loads((tuned_folder / "tuning.json").read_text())
+    assert record["config"]["hybrid_base"] == tuning.read_tuned(tuned_folder).hybrid_base

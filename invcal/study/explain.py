@@ -625,7 +625,7 @@ def _kinematic_line(n, t3):
 
 def _lms_line(n, t3):
     Q = "lms_joints"
-    paper_p, paper_o = PAPER_TABLE3["pisigma"][0][0], PAPER_TABLE3["pisigma"][1][0]
+    paper_p, paper_o = PAPER_TABLE3["pisigma_lms"][0][0], PAPER_TABLE3["pisigma_lms"][1][0]
     pos, ori = t3[t3.metric == "position_mm"], t3[t3.metric == "orientation_deg"]
     ours_p, ours_o = float(pos.loc["pisigma_lms", "mean"]), float(ori.loc["pisigma_lms", "mean"])
     joints = [j for j in range(1, 7) if n.has(Q, f"lms_joint_{j}", "position_mean_mm")]
@@ -659,8 +659,8 @@ def _lms_line(n, t3):
         f" leave {n.value(Q, 'all_ideal', 'position_mean_mm'):.3f} mm): the networks of joints {_joints(joints)},"
         " each alone, leave "
         + ", ".join(f"{n.value(Q, f'lms_joint_{j}', 'position_mean_mm'):.2f}" for j in joints)
-        + f" mm. By squared error joint{'s' if len(lead_p) > 1 else ''} {_joints(lead_p)} make{'' if len(lead_p) > 1 else 's'}"
-        f" {_share_phrase(acc_p)} the position error ({100 * acc_p:.0f} %). Joint {j1}'s network is off by"
+        + f" mm. Of the sum of these single-joint squared errors joint{'s' if len(lead_p) > 1 else ''}"
+        f" {_joints(lead_p)} make{'' if len(lead_p) > 1 else 's'} {_share_phrase(acc_p)} it ({100 * acc_p:.0f} %). Joint {j1}'s network is off by"
         f" {n.value(Q, f'lms_joint_{j1}', 'correction_test_rms_deg'):.3f}° RMS on the test poses"
         f" ({n.value(Q, f'lms_joint_{j1}', 'correction_training_rms_deg'):.3f}° in training, Fig. 4;"
         f" {'above' if n.value(Q, f'lms_joint_{j1}', 'correction_training_rms_deg') > 0.1 else 'below'} the paper's 0.1°),"
@@ -669,15 +669,10 @@ def _lms_line(n, t3):
         f" With joint {j1}'s correction ideal and the other five networks' the error is"
         f" {n.value(Q, f'ideal_joint_{j1}', 'position_mean_mm'):.2f} mm,"
         f" {compare(n.value(Q, f'ideal_joint_{j1}', 'position_mean_mm'), paper_p, 'above', 'below', rel=0.05, same='at')}"
-        f" the paper's {paper_p:.2f} mm. In orientation joint{'s' if len(lead_o) > 1 else ''} {_joints(lead_o)}"
-        f" make{'' if len(lead_o) > 1 else 's'} {_share_phrase(acc_o)} the error ({100 * acc_o:.0f} %)"
+        f" the paper's {paper_p:.2f} mm. In orientation, of the same sum, joint{'s' if len(lead_o) > 1 else ''}"
+        f" {_joints(lead_o)} make{'' if len(lead_o) > 1 else 's'} {_share_phrase(acc_o)} it ({100 * acc_o:.0f} %)"
     )
-    opt_o = float(ori.loc["optimisation", "mean"]) if "optimisation" in ori.index else float("nan")
-    paper_opt_o = PAPER_TABLE3["optimisation"][1][0]
-    if np.isfinite(opt_o):
-        line += (f"; the targets our networks learn are off by {opt_o:.4f}° (our optimisation), the paper's by"
-                 f" {paper_opt_o:.3f}° (its optimisation, whose results trained its network), a floor"
-                 f" {compare(paper_opt_o, opt_o, 'higher', 'lower')} than ours")
+    # why the paper's networks ended worse in orientation than ours is not run here, so not stated
     return line + "."
 
 
@@ -709,8 +704,8 @@ def _table4_before_line(n, out):
         f" {100 * n.value(Q, 'no_drift', 'error_coherence_fraction'):.0f} % of their mean length), so a drift adds or"
         f" subtracts with its direction: a {n.value(Q, 'random_directions', 'drift_mm'):.1f} mm drift is"
         f" {'consistent' if enough >= 0.05 else 'hardly consistent'} with the paper's lower 'before'"
-        f" ({100 * enough:.0f} % of directions), and ours happens to point "
-        f"{'with' if table_dir > no_drift else 'against'} the errors."
+        f" ({100 * enough:.0f} % of directions), and the direction chosen for Table 4"
+        f" (`DRIFT_POSITION_MM`) points {'with' if table_dir > no_drift else 'against'} the errors."
     )
     return line
 
@@ -797,7 +792,7 @@ def check_lines(out) -> str:
         return "yes" if ok else "NO"
 
     before, paper_before = pos("before"), PAPER_TABLE3["before"][0][0]
-    lms, paper_nn = pos("pisigma_lms"), PAPER_TABLE3["pisigma"][0][0]
+    lms, paper_nn = pos("pisigma_lms"), PAPER_TABLE3["pisigma_lms"][0][0]
     parts = [
         (f"'before' within 15 % of the paper's {paper_before:.2f} mm: {yes(abs(before / paper_before - 1) <= 0.15)}"
          f" ({before / paper_before - 1:+.0%})"),

@@ -91,8 +91,9 @@ class Tuned:
     (:func:`invcal.study.tuning.read_tuned`). Frozen, so a run is cached per setting.
     """
 
-    #: ``Q``'s balance L (mm/rad) of our identification and of the optimisation (eq. 5), whose
-    #: solutions are Table 3's ``optimisation`` and every network's training targets.
+    #: ``Q``'s balance L (mm/rad) of our identification, whose model the optimisation (eq. 5) uses for
+    #: Table 3's ``optimisation`` and every network's training targets. The optimisation is given the same
+    #: ``Q``, which does not change its solution (six joints, a reachable target: the error is zeroed).
     optimisation_L: float = 500.0
     #: ``Q``'s balance L (mm/rad) of the identification of each model-based baseline.
     kinematic_calibration_frames_L: float = 500.0

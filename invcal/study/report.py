@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..compensate.base import MAX_CORRECTION_RAD
 from ..fileio import atomic_write_text
 from .explain import check_lines, explanation_lines
 from .report_seeds import crosscheck_lines, protocol_lines, seeds_lines, tuning_lines
 from .table3 import PAPER_TABLE3
-from .table4 import PAPER_TABLE4
+from .table4 import DRIFT_POSITION_MM, PAPER_TABLE4
 
 
 def _f(x, digits=3):
@@ -38,8 +39,6 @@ def _table3(out):
 
 def drift_lines(out) -> list:
     """REPORT.md's Table 4 paragraph, computed from ``table4_drift.csv``: the drift's size is chosen, not measured."""
-    from .table4 import DRIFT_POSITION_MM
-
     df = pd.read_csv(out / "table4_drift.csv")
     size = float(np.linalg.norm(DRIFT_POSITION_MM))
     at = {m: float(v) for m, v in df[np.isclose(df.drift_mm, df.drift_mm.iloc[(df.drift_mm - size).abs().argmin()])]
@@ -51,7 +50,8 @@ def drift_lines(out) -> list:
     return [
         f"**The drift's size ({size:.1f} mm) was chosen so that the compensations land near the paper's Table 4"
         " (1.25-1.58 mm); it is a free parameter of this scenario, not something the simulation or the paper"
-        " measured.** The sweep (`table4_drift.csv`, `table4_drift.png`) shows what it decides: with no drift the"
+        " measured.** The sweep (`table4_drift.csv`, `table4_drift.png`; its own noise draws, the same at every"
+        " size, so its values differ slightly from the table's) shows what it decides: with no drift the"
         f" best compensation (`{best0}`) reaches {zero[best0]:.3f} mm and the worst (`{max(compensated, key=lambda m: zero[m])}`)"
         f" {max(zero[m] for m in compensated):.3f} mm; at {size:.1f} mm they lie between"
         f" {min(at[m] for m in compensated):.3f} and {max(at[m] for m in compensated):.3f} mm; at"
@@ -110,6 +110,11 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         v = frame[frame.method == method][col]
         return float(getattr(v, how)())
 
+    def refused(method):
+        part = f79[f79.method == method]
+        return int((~part.status.isin(["ok", "converged"])).sum())
+
+    opt_missed = float(f79[(f79.method == "optimisation") & ~f79.status.isin(["ok", "converged"])].position_mm.max())
     ori_far = {m: path_stat(far, m, "orientation_deg", "mean") for m in ("before", "hopfield", "hopfield_tuned")}
     f5 = pd.read_csv(out / "fig5_sorted.csv")
     ranked = {m: f5[f5.method == m].sort_values("rank").position_mm.to_numpy() for m in f5.method.unique()}
@@ -249,7 +254,8 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "## Table 4: the experimental evaluation, simulated",
         "",
         "12 test poses spread across the area, measured once more after calibration with the Puma's specified"
-        " repeatability (±0.1 mm) and fresh noise; `later` adds a 1.2 mm drift of the measuring frame, as the"
+        f" repeatability (±0.1 mm) and fresh noise; `later` adds a {np.linalg.norm(DRIFT_POSITION_MM):.1f} mm drift"
+        " of the measuring frame, as the"
         " paper suspected; `later_no_drift` has none.",
         "",
         "| method | paper mean / SD / max (mm) | later | later, no drift |",
@@ -296,13 +302,15 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         "",
         f"Position error along the 200-pose spiral: before {f6.before_position_mm.mean():.2f} mm (mean),"
         f" after one Hopfield iteration {f6.hopfield1_position_mm.mean():.3f} mm, after two"
-        f" {f6.hopfield2_position_mm.mean():.4f} mm. The paper's plot shows the same drop for one iteration. The"
+        f" {f6.hopfield2_position_mm.mean():.4f} mm (the paper plots one iteration). The"
         " circuit with the paper's μ = 1e6 settles (to 1 %) in"
         f" {f6.settling_time_ms.min() * 1e3:.0f}-{f6.settling_time_ms.max() * 1e3:.0f} µs, not the paper's"
         " 'order of ms' (its J and Q units are not stated; ours are mm and rad), far inside the 25 ms cycle. Our"
         f" code takes {f6t.loc['batch_of_200', 'us_per_point']:.1f} µs per pose in a batch and"
-        f" {f6t.loc['single_pose', 'us_per_point']:.0f} µs for one pose. The spiral needs joint 5 between 107° and"
-        " 156°, beyond the Puma's ±100°; like the paper's model study, this one ignores joint limits.",
+        f" {f6t.loc['single_pose', 'us_per_point']:.0f} µs for one pose. The spiral needs joint 5 between"
+        f" {np.degrees(f6.q5_rad.min()):.0f}° and {np.degrees(f6.q5_rad.max()):.0f}°,"
+        f" {'beyond' if np.degrees(f6.q5_rad.abs().max()) > 100 else 'within'} the Puma's ±100°; like the paper's"
+        " model study, this one ignores joint limits.",
         "",
         "## Figs. 7-9: the wrist singularity",
         "",
@@ -321,9 +329,16 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         f" cycle already takes it to {path_stat(near, 'hopfield_25ms', 'max_correction_rad'):.1f} rad; only its"
         " weakest mode, at the poses nearest θ5 = 0, is slower than the cycle."
         f" The stability the paper shows needs regularisation: with Λ = {f79_lambda:g} I (chosen by the tuning"
-        " study on validation paths of the tuning robots) the corrections are at most"
+        " study on validation paths of the tuning robots) the steps it computes are at most"
         f" {path_stat(f79, 'hopfield_tuned', 'max_correction_rad'):.3f} rad and the position error at most"
-        f" {path_stat(f79, 'hopfield_tuned', 'position_mm'):.3f} mm along the whole path. Far from the singularity"
+        f" {path_stat(f79, 'hopfield_tuned', 'position_mm'):.3f} mm along the whole path, the steps applied as"
+        f" computed; {refused('hopfield_tuned')} of its {len(f79[f79.method == 'hopfield_tuned'])} points ask"
+        f" for more than invcal's {MAX_CORRECTION_RAD:g} rad limit, which refuses them (`correction_too_large`;"
+        f" drawn as computed and marked ×; Λ = 0: {refused('hopfield')}). The optimisation curve is the batched"
+        " Levenberg-Marquardt engine on the paper's identified model (up to 500 iterations), which"
+        + (f" does not converge at {refused('optimisation')} points near θ5 = 0 (up to {opt_missed:.1f} mm there)."
+           if refused("optimisation") else " converges at every point.")
+        + " Far from the singularity"
         f" (|θ5| > 0.5) its mean orientation error is {ori_far['hopfield_tuned']:.2f}° against"
         f" {ori_far['before']:.2f}° before compensation and {ori_far['hopfield']:.2f}° with the paper's Λ = 0: "
         + (f"it removes {100 * (1 - ori_far['hopfield_tuned'] / ori_far['before']):.0f} % of the orientation error"
@@ -356,7 +371,8 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
            " Not every method fits in the 25 ms cycle one pose at a time on this machine.")
         + " Through the batched API one pose costs Python's per-call overhead"
         " (hundreds of small numpy calls); the real-time path (`invcal.compensate.realtime.RealtimeCompensator`) compiles"
-        f" each method into one CasADi expression and takes {cost_r.min():.0f}-{cost_r.max():.0f} µs per pose"
+        f" each method that has one ({int(cost_r.notna().sum())} of {len(cost_r)}) into one CasADi expression and"
+        f" takes {cost_r.min():.0f}-{cost_r.max():.0f} µs per pose"
         f" (at most {100 * cost_r.max() / 25_000:.2f} % of the 25 ms cycle). `python benchmarks/run.py` compares"
         " the engines with other tools.",
         "",

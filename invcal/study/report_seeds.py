@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..measure import robot_draws as draws
 from . import pipeline
 from .stats import comparison_sentence
 from .tuning import chosen_scores
@@ -57,6 +58,27 @@ def protocol_lines(out) -> list:
     ]
 
 
+def _hybrid_trade(df) -> str:
+    """What the chosen hybrid gives and takes against its 0-unit candidate (its model alone), on validation."""
+    part = df[df.parameter == "hybrid"]
+    means = part.groupby("candidate", sort=False)[["validation_mm", "validation_position_mm",
+                                                    "validation_orientation_deg"]].mean()
+    chosen = part[part.chosen.astype(str).str.lower() == "true"].candidate.iloc[0]
+    alone = "hybrid_hidden=0 hybrid_ridge=0.0"
+    if chosen == alone or alone not in means.index:
+        return "The tuning chose no network: the hybrid is its model alone."
+    c, a = means.loc[chosen], means.loc[alone]
+
+    def change(x, y, unit, digits):
+        word = "lower" if x < y else "higher"
+        return f"{word} ({x:.{digits}f} against {y:.{digits}f} {unit})"
+    pose = change(c.validation_mm, a.validation_mm, "mm", 4)
+    pos = change(c.validation_position_mm, a.validation_position_mm, "mm", 4)
+    ori = change(c.validation_orientation_deg, a.validation_orientation_deg, "°", 4)
+    return (f"On the validation poses the chosen network ({chosen}) has a {pose} pose error than the model alone:"
+            f" a {pos} position error and a {ori} orientation error.")
+
+
 def tuning_lines(out) -> list:
     """The tuning: seeds, criterion, and the chosen candidate of every parameter with its validation errors."""
     from .tuning import CRITERION_MM_PER_RAD, read_tuned
@@ -74,12 +96,12 @@ def tuning_lines(out) -> list:
         f" ({pipeline.REPORT_SEEDS[0]}-{pipeline.REPORT_SEEDS[-1]}) and disjoint from them and from the paper's"
         " table: the candidate of lowest mean pose error over those seeds, the pose error being"
         f" sqrt(|Δp|² + (L |Δr|)²) with L = {CRITERION_MM_PER_RAD:g} mm/rad (the position error of a point"
-        f" {CRITERION_MM_PER_RAD:g} mm from the flange at most), so that neither position nor orientation is given"
-        " up. Our methods and the practitioner's baselines are tuned alike; `pisigma` and `pisigma_lms` keep the"
-        " paper's settings (6 units, no weight decay) and the paper's methods its identification (Q = I), untuned."
-        f" The hybrid is built on the model-based baseline of lower validation error (`{tuned.hybrid_base}`), and"
-        " its candidates include no network at all (0 units). With 3 tuning seeds the differences between"
-        " neighbouring candidates are often within the seeds' spread.",
+        f" {CRITERION_MM_PER_RAD:g} mm from the flange at most): one number that counts both, so a candidate can"
+        " win it by giving up some of one for more of the other (its two parts are in the table). Our methods and"
+        " the practitioner's baselines are tuned alike; `pisigma` and `pisigma_lms` keep the paper's settings (6"
+        " units, no ridge) and the paper's methods its identification (Q = I), untuned. The hybrid is built on the"
+        f" model-based baseline of lower validation error (`{tuned.hybrid_base}`), and its candidates include no"
+        " network at all (0 units). " + _hybrid_trade(df),
         "",
         "| method | chosen | candidates | validation: pose error (mm) | position (mm) | orientation (deg) |",
         "|---|---|---|---|---|---|",
@@ -103,13 +125,24 @@ def _sentence(diffs, a, b, metric):
     return comparison_sentence(a, b, row.iloc[0].to_dict(), unit="°" if unit == "deg" else "mm", what=what)
 
 
+def _side(row, value) -> str:
+    """Where ``value`` lies against the interval of ``row`` (``low``, ``high``)."""
+    if value < row["low"]:
+        return "below the drawn robots' interval"
+    if value > row["high"]:
+        return "above the drawn robots' interval"
+    return "inside the drawn robots' interval"
+
+
 def verdict(row) -> str:
-    """``"a lower"``, ``"a higher"`` or ``"no detectable difference"`` from the interval of ``a - b``."""
+    """``"a lower"``, ``"a higher"`` or no detectable difference (the interval of ``a - b`` includes zero, or
+    Holm's adjusted p exceeds 0.05), as :func:`invcal.study.stats.comparison_sentence` decides."""
     lo, hi = row["difference_low"], row["difference_high"]
     if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0 <= hi:
         return "no detectable difference"
-    word = "a lower" if hi < 0 else "a higher"
-    return word + (" (not after Holm)" if row.get("p_holm", 0.0) > 0.05 else "")
+    if row.get("p_holm", 0.0) > 0.05:
+        return "no detectable difference after Holm"
+    return "a lower" if hi < 0 else "a higher"
 
 
 def seeds_lines(out) -> list:
@@ -125,8 +158,11 @@ def seeds_lines(out) -> list:
     lines = [
         f"The paper's table above is one robot and one draw of the noise and the poses. Here each of {len(seeds)}"
         f" report seeds ({seeds[0]}-{seeds[-1]}) draws a new robot (`invcal.measure.robot_draws`: every D-H error"
-        " Table 2's magnitude times 0.5-1.5 with a random sign, new transmission phases, the registration error and"
-        " the cube's misalignment in new directions, joint stiffness ×0.8-1.25), new noise and new pose sets;"
+        f" Table 2's magnitude times {draws.ERROR_FACTOR[0]:g}-{draws.ERROR_FACTOR[1]:g} with a random sign, new"
+        " transmission phases, the registration error and the cube's misalignment in new directions, joint"
+        f" stiffness ×{draws.STIFFNESS_FACTOR[0]:g}-{draws.STIFFNESS_FACTOR[1]:g}, body masses"
+        f" ×{draws.MASS_FACTOR[0]:g}-{draws.MASS_FACTOR[1]:g} and centres of mass moved by up to"
+        f" ±{draws.COM_SHIFT_MM:g} mm), new noise and new pose sets;"
         " every method is rebuilt with the tuned hyper-parameters (`table3_seeds.csv`). Mean over the seeds and"
         " its 95 % t-interval:",
         "",
@@ -144,7 +180,9 @@ def seeds_lines(out) -> list:
     lines += [
         "",
         f"The drawn robots start from a mean 'before' error of {_cell(summary.loc[('before', 'grid_position_mean_mm')], 2)}"
-        f" mm on the grid test poses, against {paper_before:.2f} mm for the paper's robot (Table 2's errors) above.",
+        f" mm on the grid test poses, against {paper_before:.2f} mm for the paper's robot (Table 2's errors) above,"
+        f" {_side(summary.loc[('before', 'grid_position_mean_mm')], paper_before)}; the hyper-parameters of the"
+        " paper's table were chosen on drawn robots like these (the tuning seeds).",
         "",
         f"The best of the practitioner's baselines (`kinematic_calibration_frames`, `compliance`, `polynomial_all`,"
         f" `gp`, `mlp`), the one of lowest validation error on the tuning seeds, is **`{best}`**; the hybrid is"
@@ -152,9 +190,8 @@ def seeds_lines(out) -> list:
         f" {tuned.hybrid_hidden} summing units per network"
         + (" (the tuning declined the network: the hybrid is its model alone)" if tuned.hybrid_hidden == 0 else "")
         + ". The `compliance` baseline's gravity torque comes from the nominal geometry and the published masses"
-        " (Armstrong et al.), the same lumped-body form the simulation sags by; the drawn robots' masses differ from"
-        " the published ones by up to ±20 % and their centres of mass by up to ±20 mm, the paper table's robot's"
-        " do not. The networks and the hybrid against the best baseline, paired over the seeds"
+        " (Armstrong et al.), the same lumped-body form the simulation sags by; the drawn robots' masses and centres"
+        " of mass differ from the published ones (above), the paper table's robot's do not. The networks and the hybrid against the best baseline, paired over the seeds"
         " (`table3_seeds_differences.csv`; a verdict only where the 95 % interval of the difference"
         " excludes zero):",
         "",
@@ -201,10 +238,13 @@ def crosscheck_lines(out) -> list:
         " are IPOPT's (`IpoptOptimisation`, CasADi model, only `Solve_Succeeded` within 1e-6 mm / 1e-9 rad counts);"
         " the networks' training targets are the batched Levenberg-Marquardt engine's (`BatchedOptimisation`), and"
         " so is the cost study's `optimisation` row (IPOPT's is its own row). The two engines were compared on"
-        f" every training target of the {df.seed.nunique()} report seeds ({len(df)} targets; IPOPT converged on"
-        f" {ok}): the largest joint difference is {df.dq_max_rad.max():.2g} rad and the largest difference of the"
+        f" every training target of the paper table's seed and the {df.seed.nunique() - 1} report seeds ({len(df)}"
+        " targets; IPOPT converged on"
+        f" {ok}, the batched LM on {int((df.lm_status == 'converged').sum())}): the largest joint difference is {df.dq_max_rad.max():.2g} rad and the largest difference of the"
         f" identified model's flange positions {df.position_difference_mm.max():.2g} mm"
-        f" (median {df.position_difference_mm.median():.2g} mm; `table3_crosscheck.csv`).",
+        f" (median {df.position_difference_mm.median():.2g} mm; `table3_crosscheck.csv`). Both engines solve the"
+        " same problem (the same targets from the same start q0), so this checks the two solvers against each"
+        " other, not the problem they share.",
         "",
         "![IPOPT against the batched LM on every training target](crosscheck.png)",
     ]

@@ -77,27 +77,39 @@ def _num(x, unit):
     return f"{x:.{digits}f} {unit}" if abs(x) >= 1e-4 or x == 0 else f"{x:.2g} {unit}"
 
 
+def _ratio_bound(x) -> str:
+    """A ratio bound with enough digits to show on which side of 1 it lies."""
+    return f"{x:.3g}" if abs(x - 1.0) >= 0.01 else f"{x:.4f}"
+
+
 def comparison_sentence(a: str, b: str, c: dict, unit="mm", what="mean position error") -> str:
-    """One sentence comparing ``a`` with ``b`` from :func:`paired`'s ``c``: the verdict follows the interval."""
+    """One sentence comparing ``a`` with ``b`` from :func:`paired`'s ``c``.
+
+    A verdict ("lower", "higher") is stated only when the 95 % interval of ``a - b`` excludes zero and,
+    when ``c`` has ``p_holm`` (Holm's adjustment over every comparison of the study), that p is at most
+    0.05; otherwise the sentence says the difference is not detectable, and why.
+    """
     d, lo, hi = c["difference"], c["difference_low"], c["difference_high"]
     interval = f"95 % interval {_num(lo, unit)} to {_num(hi, unit)}"
     n = c["n"]
+    p_holm = c.get("p_holm", float("nan"))
+    holm = f"; Holm-adjusted p = {p_holm:.2g}" if np.isfinite(p_holm) else ""
     if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0 <= hi:
         return (f"`{a}` and `{b}` do not differ detectably in {what} over the {n} seeds: `{a}` − `{b}` ="
-                f" {_num(d, unit)} ({interval}, which includes zero; `{a}` lower in {c['wins']} of {n}).")
+                f" {_num(d, unit)} ({interval}, which includes zero; `{a}` lower in {c['wins']} of {n}{holm}).")
+    if np.isfinite(p_holm) and p_holm > 0.05:
+        return (f"`{a}` and `{b}` do not differ detectably in {what} over the {n} seeds once every comparison of"
+                f" the study is accounted for: `{a}` − `{b}` = {_num(d, unit)} ({interval}, which excludes zero,"
+                f" but Holm-adjusted p = {p_holm:.2g}; `{a}` lower in {c['wins']} of {n}).")
     better = d < 0
     ratio = ""
     if np.isfinite(c["ratio"]):
         if better:
-            ratio = (f", {1 / c['ratio']:.2g} times lower (interval {1 / c['ratio_high']:.2g} to"
-                     f" {1 / c['ratio_low']:.2g})")
+            ratio = (f", {1 / c['ratio']:.2g} times lower (interval {_ratio_bound(1 / c['ratio_high'])} to"
+                     f" {_ratio_bound(1 / c['ratio_low'])})")
         else:
-            ratio = (f", {c['ratio']:.2g} times higher (interval {c['ratio_low']:.2g} to {c['ratio_high']:.2g})")
+            ratio = (f", {c['ratio']:.2g} times higher (interval {_ratio_bound(c['ratio_low'])} to"
+                     f" {_ratio_bound(c['ratio_high'])})")
     verdict = "lower" if better else "higher"
-    holm = ""
-    if np.isfinite(c.get("p_holm", np.nan)):
-        holm = f"; Holm-adjusted p = {c['p_holm']:.2g}"
-        if c["p_holm"] > 0.05:
-            holm += ", not significant once every comparison of the study is accounted for"
     return (f"`{a}` has a {verdict} {what} than `{b}` over the {n} seeds: by {_num(abs(d), unit)}{ratio};"
             f" `{a}` − `{b}` = {_num(d, unit)} ({interval}; `{a}` lower in {c['wins']} of {n}{holm}).")

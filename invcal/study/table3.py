@@ -26,7 +26,7 @@ PAPER_TABLE3 = {
     "before": ((4.3707, 0.8768, 5.3814), (2.5767, 0.4075, 3.2331)),
     "kinematic_calibration": ((0.7095, 0.4477, 1.8724), (1.0978, 0.5145, 2.2502)),
     "optimisation": ((0.0021, 0.0022, 0.0119), (0.1191, 0.1033, 0.4327)),
-    "pisigma": ((0.6474, 0.3127, 1.7311), (0.4974, 0.2828, 1.1477)),
+    "pisigma_lms": ((0.6474, 0.3127, 1.7311), (0.4974, 0.2828, 1.1477)),  # the paper's network: LMS-trained
 }
 
 def descriptions(tuned) -> dict:
@@ -40,11 +40,13 @@ def descriptions(tuned) -> dict:
                         "IPOPT on the CasADi model",
         "pisigma": "pi-sigma networks, stronger training (re-encoded inputs, Levenberg-Marquardt), no weight decay",
         "pisigma_lms": "pi-sigma networks, the paper's asynchronous batch LMS, 5000 epochs",
-        "pisigma_ridge": f"the stronger training with weight decay (ridge {tuned.pisigma_ridge:g}, tuned)",
+        "pisigma_ridge": f"the stronger training with a ridge penalty on the units' input weights, not their biases"
+                         f" (ridge {tuned.pisigma_ridge:g}, tuned)",
         "hopfield": "Hopfield network, one iteration, paper's settings (Q = I, Λ = 0, μ = 1e6), stable state",
         "newton_raphson": "Newton-Raphson, two iterations (eq. 4), nominal Jacobian",
-        "hybrid": f"`{tuned.hybrid_base}` + pi-sigma ({tuned.hybrid_hidden} units, ridge {tuned.hybrid_ridge:g}) on "
-                  "the residual (tuned)",
+        "hybrid": (f"`{tuned.hybrid_base}` + pi-sigma ({tuned.hybrid_hidden} units, ridge {tuned.hybrid_ridge:g} on"
+                   " the input weights) on the residual (tuned)" if tuned.hybrid_hidden else
+                   f"`{tuned.hybrid_base}` alone: the tuning declined the network"),
         "polynomial": "Shamma & Whitney: LS polynomials of order 6 in sin(q), joints 1-3 and 4-6 apart",
         "kinematic_calibration_frames": "baseline: D-H errors + base and tool frames identified (L = "
                                         f"{tuned.kinematic_calibration_frames_L:g} mm/rad, tuned), no network",

@@ -37,16 +37,17 @@ from .common import summary_rows, write_record, write_rows
 from .tuning import run_tuned
 
 REPEATABILITY_SIGMA_RAD = 1.5e-5
-#: The drift sizes of the sweep (mm); ``DRIFT_POSITION_MM`` is 1.2 mm long.
-DRIFT_SWEEP_MM = tuple(np.round(np.arange(0.0, 2.01, 0.25), 2))
 DRIFT_POSITION_MM = (0.7, -0.8, 0.6)
+#: The drift sizes of the sweep (mm): 0 to 2 mm and the size of ``DRIFT_POSITION_MM`` itself (1.22 mm).
+DRIFT_SWEEP_MM = tuple(sorted({float(v) for v in np.round(np.arange(0.0, 2.01, 0.25), 2)} |
+                              {round(float(np.linalg.norm(DRIFT_POSITION_MM)), 4)}))
 DRIFT_ROTVEC_RAD = (1.0e-4, 0.0, -1.0e-4)
 METHODS = ("before", "kinematic_calibration", "optimisation", "pisigma", "pisigma_lms", "hybrid")
 PAPER_TABLE4 = {
     "before": (4.1994, 1.0527, 5.1482),
     "kinematic_calibration": (1.5196, 0.3894, 2.0819),
     "optimisation": (1.2504, 0.1416, 1.4631),
-    "pisigma": (1.5776, 0.2972, 1.9678),
+    "pisigma_lms": (1.5776, 0.2972, 1.9678),  # the paper's network: LMS-trained
 }
 
 

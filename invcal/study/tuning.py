@@ -8,16 +8,16 @@ reported table or figure uses. The criterion ``validation_mm`` is the mean
 over those 144 poses of the pose error on the true robot,
 ``sqrt(|Δp|² + (L |Δr|)²)`` with ``L = CRITERION_MM_PER_RAD`` (100 mm/rad:
 the position error of a point 100 mm from the flange, a typical tool, at
-most), so that neither position nor orientation is given up; its two parts
-are written beside it (``validation_position_mm``,
+most), a single number that counts both; its two parts are written beside it (``validation_position_mm``,
 ``validation_orientation_deg``). The chosen candidate is the one with the
 lowest mean of ``validation_mm`` over the tuning seeds.
 
 What is tuned, in three stages (the candidates in :func:`candidates`):
 
-1. ``optimisation``: the balance ``L`` of the ``Q`` of our identification and
-   of the optimisation (eq. 5), whose solutions are Table 3's
-   ``optimisation`` and every network's training targets;
+1. ``optimisation``: the balance ``L`` of the ``Q`` of our identification,
+   whose model the optimisation (eq. 5) uses for Table 3's ``optimisation``
+   and every network's training targets (the optimisation's own ``Q`` does
+   not change its solution: six joints, a reachable target);
 2. with that ``L``:
 
 * ``kinematic_calibration_frames``, ``compliance``: the balance ``L`` of the
@@ -33,7 +33,8 @@ What is tuned, in three stages (the candidates in :func:`candidates`):
    network) and weight decay;
 * ``hopfield_tuned`` (Figs. 7-9): ``Λ``, on a validation path through the
   wrist singularity of each tuning robot (random arm joints, θ5 from -45° to
-  45°; ``validation_mm`` the mean position error along it).
+  45°; ``validation_mm`` the same pose-error criterion along it, with every
+  step applied as computed, as Figs. 7-9 draw them).
 
 Not tuned, because they are the paper's settings: ``pisigma`` and
 ``pisigma_lms`` (6 units, no weight decay), Hopfield and Newton-Raphson of
@@ -85,7 +86,7 @@ def candidates(quick=False) -> dict:
                            for r in ((0.0, 1e-2) if quick else (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0))],
         "gp": [{"gp_kernel": k} for k in (("rbf", "matern52") if quick else ("rbf", "matern32", "matern52"))],
         "mlp": [{"mlp_hidden": h, "mlp_alpha": a}
-                for h in (((16,),) if quick else ((16,), (32,), (64,), (128,), (32, 32), (64, 64)))
+                for h in (((16,),) if quick else ((16,), (32,), (64,), (128,), (256,), (32, 32), (64, 64), (128, 128)))
                 for a in ((1e-2, 1.0) if quick else (1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0))],
         "hopfield_tuned": [{"hopfield_lambda": v}
                            for v in ((1e-3, 1e-2, 1e-1) if quick else
