@@ -220,8 +220,9 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         *explanation_lines(out)[:3],
         f"- **optimisation** ({pos('optimisation'):.4f} mm, {ori('optimisation'):.4f}°; paper 0.0021 mm, 0.119°):"
         " one measurement at q0 anchors the model; what remains is that measurement's noise and how the error"
-        " changes over the few mrad of correction. The paper evaluated on its model, we on the simulated robot;"
-        " its Q = I in mm and rad weighs orientation 1/500² as much as ours (L = 500 mm/rad).",
+        " changes over the few mrad of correction. The paper evaluated on its model, we on the simulated robot."
+        " The optimisation's Q does not change its solution here (six joints, a reachable target: the error is"
+        " zeroed), so the paper's Q = I cannot explain its larger orientation error; we have no run that does.",
         f"- **Hopfield** and **Newton-Raphson** ({pos('hopfield'):.3f} and {pos('newton_raphson'):.3f} mm, kinematic"
         f" calibration {pos('kinematic_calibration'):.3f} mm): both take steps on the linearised error of the paper's"
         " identified model, whose accuracy bounds theirs; how they compare with it over the report seeds is in"
