@@ -14,12 +14,12 @@ import sys
 
 from ..errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_STATUSES, InputError
 from ..provenance import package_version
-from . import compensate, evaluate, identify, robot, simulate, study, validate
+from . import compensate, evaluate, identify, plan, robot, simulate, study, validate
 from .common import UsageError
 
 #: The commands in the order of the work: model, measure, identify, compensate, evaluate, export; studies.
-REGISTER = (robot.register, simulate.register, identify.register, validate.register, compensate.register,
-            evaluate.register, robot.register_export, study.register)
+REGISTER = (robot.register, plan.register, simulate.register, identify.register, validate.register,
+            compensate.register, evaluate.register, robot.register_export, study.register)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="invcal",
         description="Inverse robot calibration (Zhong, Lewis & N-Nagy 1996) and beyond.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="commands in the order of the work: robot, simulate, identify, validate, fit, compensate, evaluate, "
+        epilog="commands in the order of the work: robot, plan, simulate, identify, validate, fit, compensate, evaluate, "
         "export-urdf; studies: reproduce, sweep.\n\nexit statuses:\n"
         + "\n".join(f"  {code:<4} {text}" for code, text in EXIT_STATUSES.items())
         + "\n\nexample:\n  invcal reproduce",

@@ -93,6 +93,23 @@ def weighted_stack(robot, q, weights_diag, frames=False, marker=None) -> np.ndar
     return G.reshape(-1, G.shape[-1])
 
 
+def measured_stack(robot, q, weights_diag, frames=False, marker=None, free=None) -> np.ndarray:
+    """``(M m, p)`` weighted identification Jacobian of the free errors, measured rows only.
+
+    :func:`weighted_stack` with the rows of the unmeasured coordinates
+    (``weights_diag == 0``; ``m`` the measured ones per configuration) and
+    the columns of the held errors (``free`` False) left out. The one
+    building block of the information matrix ``Jᵀ J`` for identification
+    (:func:`invcal.identify.identification.posterior`) and for planning
+    (:func:`invcal.identify.design.information_matrices`); rows stay in
+    configuration order, ``m`` consecutive rows per configuration.
+    """
+    w = np.asarray(weights_diag, float)
+    A = weighted_stack(robot, q, w, frames, marker)
+    rows = np.tile(w > 0, np.asarray(q).shape[0])
+    return A[rows] if free is None else A[rows][:, np.asarray(free, bool)]
+
+
 @dataclass(frozen=True)
 class Identifiability:
     """SVD and observability summary of a set of parameters.

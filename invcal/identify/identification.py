@@ -70,6 +70,7 @@ from .identifiability import (
     RANK_TOL,
     analyse,
     identifiability,
+    measured_stack,
     parameter_scales,
     select_free,
     structural_free,
@@ -1041,10 +1042,12 @@ def _coordinate_rms(e, w):
 
 
 def _weighted_jacobian(robot, q, w, frames, marker, free):
-    """``(rows, p)`` weighted identification Jacobian of the free errors, measured rows only."""
-    A = weighted_stack(robot, q, w, frames, marker)
-    rows = np.tile(w > 0, q.shape[0])
-    return A[rows][:, free]
+    """``(rows, p)`` weighted identification Jacobian of the free errors, measured rows only.
+
+    :func:`invcal.identify.identifiability.measured_stack`, the building block that planning
+    (:func:`invcal.identify.design.information_matrices`) shares, so what is planned is what is identified.
+    """
+    return measured_stack(robot, q, w, frames, marker, free)
 
 
 def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None, columns=None) -> dict:
