@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ..compensate.optimisation import KinematicCalibration
+from ..compensate.regression import one_blas_thread
 from ..evaluate.accuracy import evaluate
 from ..identify.identification import PAPER_WEIGHTS, identify
 from ..measure.simulation import SimulatedRobot
@@ -387,17 +388,6 @@ def calibration(out, seed, quick=False):
     return run_tuned(out, seed, quick)
 
 
-def _one_blas_thread():
-    """A context limiting BLAS to one thread (``threadpoolctl``, when installed; otherwise nothing)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - an optional speed-up only
-        import contextlib
-
-        return contextlib.nullcontext()
-    return threadpool_limits(1)
-
-
 def compute(out, seed, quick=False):
     """Run the five questions, write ``explain.csv`` and ``explain.json``.
 
@@ -420,7 +410,7 @@ def compute(out, seed, quick=False):
 
     out = Path(out)
     cal = calibration(out, seed, quick)
-    with _one_blas_thread():  # many small factorisations: threads only contend on a shared machine
+    with one_blas_thread():  # many small factorisations: threads only contend on a shared machine
         rows = (before_effects(cal) + kinematic_residual(cal, seed, quick) + lms_joints(cal)
                 + table4_before_drift(cal, seed, quick) + table4_optimisation_sd(cal, seed, quick))
     config = {
