@@ -50,12 +50,13 @@ def _candidates(args, robot, rng):
     return rng.uniform(lo, hi, (count, robot.n)), 0, f"{count} random within the joint limits"
 
 
-def _summary(model, q, w, free, noise_mm, scale, prior_precision):
-    """Predicted parameter SDs (their units), mean predicted position SD over the region (mm), O1-O4."""
-    from ..identify.design import information_matrices
+def _summary(model, q, information, w, free, noise_mm, scale, prior_precision, H):
+    """Predicted parameter SDs (their units), mean predicted position SD over the region (mm) and O1-O4 of
+    the poses ``q`` whose unit-free information matrices are ``information`` ``(K, p, p)``; ``H`` ``(N, 3, p)``
+    the region's unit-free position Jacobians."""
     from ..identify.identifiability import identifiability
 
-    M = information_matrices(model, q, w, frames=True, free=free).sum(axis=0) / noise_mm**2
+    M = information.sum(axis=0) / noise_mm**2
     if prior_precision is not None:
         M = M + prior_precision
     try:
@@ -63,18 +64,11 @@ def _summary(model, q, w, free, noise_mm, scale, prior_precision):
     except np.linalg.LinAlgError:
         C = np.full(M.shape, np.inf)
     sd = np.sqrt(np.clip(np.diag(C), 0.0, None)) * scale
+    position_var = np.einsum("nij,jk,nik->n", H, C, H)  # trace(H C Hᵀ) per region pose
     ident = identifiability(model, q, w, free=free, frames=True)
-    return C, sd, {"O1": ident.O1, "O2": ident.O2, "O3": ident.O3, "O4": ident.O4,
-                   "condition_number": ident.condition_number}
-
-
-def _position_sd(model, region, free, C):
-    """Mean over the region's poses of the predicted position SD (mm): sqrt(trace(H C Hᵀ)) per pose."""
-    from ..identify.identifiability import parameter_scales
-
-    G = model.identification_jacobian(region, frames=True)[:, :3][:, :, free] * parameter_scales(model, True)[free]
-    var = np.einsum("nij,jk,nik->n", G, C, G)
-    return float(np.mean(np.sqrt(np.clip(var, 0.0, None))))
+    return sd, {"position_sd_mean_mm": float(np.mean(np.sqrt(np.clip(position_var, 0.0, None)))),
+                "O1": ident.O1, "O2": ident.O2, "O3": ident.O3, "O4": ident.O4,
+                "condition_number": ident.condition_number}
 
 
 def _cmd_plan(args) -> int:
@@ -122,20 +116,16 @@ def _cmd_plan(args) -> int:
     print(f"invcal plan: {len(q)} candidates ({source}; {dropped} dropped), {p} free parameters, criterion "
           f"{args.criterion} ...", file=sys.stderr, flush=True)
     Ms = information_matrices(model, q, w, frames=True, free=free)
-    R = None
-    if args.criterion == "I":
-        H = model.identification_jacobian(q, frames=True)[:, :3][:, :, free] * scale  # unit-free: δ = S x
-        R = np.einsum("nij,nik->jk", H, H) / len(q)
+    H = model.identification_jacobian(q, frames=True)[:, :3][:, :, free] * scale  # unit-free: δ = S x
+    R = np.einsum("nij,nik->jk", H, H) / len(q) if args.criterion == "I" else None
     # the design's information per pose is M_i / σ²; K poses and a prior: K Σ w_i M_i / σ² + P
     prior_design = None if prior_precision is None else prior_precision * noise**2 / args.poses
     plan = exact_design(Ms, args.poses, args.criterion, R=R, prior=prior_design)
     picked = q[plan.selected]
-    random_pick = q[rng.choice(len(q), args.poses, replace=False)]
     report = {}
-    for label, qq in (("plan", picked), ("random", random_pick)):
-        C, sd, obs = _summary(model, qq, w, free, noise, scale, prior_precision)
-        report[label] = {"position_sd_mean_mm": _position_sd(model, q, free, C), **obs,
-                         "parameter_sd": dict(zip([n for n, f in zip(names, free) if f], map(float, sd)))}
+    for label, index in (("plan", plan.selected), ("random", rng.choice(len(q), args.poses, replace=False))):
+        sd, stats = _summary(model, q[index], Ms[index], w, free, noise, scale, prior_precision, H)
+        report[label] = {**stats, "parameter_sd": dict(zip([n for n, f in zip(names, free) if f], map(float, sd)))}
     rows = [dict(zip(joint_column_names(model.joint_units), map(float, row))) for row in picked]
     atomic_write_text(out, rows_to_csv(rows))
     relaxed = plan.relaxed
