@@ -29,6 +29,7 @@ Which identified model each method uses:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from dataclasses import dataclass, field, fields
@@ -116,12 +117,11 @@ class Tuned:
     hopfield_lambda: float = 0.01
 
     def replace(self, **changes) -> Tuned:
-        data = {f.name: getattr(self, f.name) for f in fields(self)}
-        unknown = set(changes) - set(data)
+        """A copy with some hyper-parameters changed (an unknown name is a ValueError)."""
+        unknown = set(changes) - {f.name for f in fields(self)}
         if unknown:
             raise ValueError(f"unknown hyper-parameter {min(unknown)!r}")
-        data.update(changes)
-        return Tuned(**data)
+        return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
         return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in fields(self)}

@@ -40,7 +40,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..compensate.optimisation import IpoptOptimisation
 from ..evaluate.accuracy import evaluate
 from ..measure.datasets import pose_set_rows, study_dataset
 from . import pipeline
@@ -72,9 +71,7 @@ def seed_results(seed, quick, tuned):
 def crosscheck_rows(cal, seed) -> list:
     """IPOPT against the batched LM on every training target of ``cal``: one row per target."""
     data, tr = cal.data, cal.training
-    ipopt = cal.compensators.get("optimisation")
-    if not isinstance(ipopt, IpoptOptimisation):
-        ipopt = IpoptOptimisation(cal.ident_ours.robot, weights=cal.fast_optimisation.weights)
+    ipopt = cal.compensators["optimisation"]  # Table 3's optimisation: IPOPT on the CasADi model
     res = ipopt.compensate(data.desired[tr], data.q_nominal[tr], data.measurements.T[tr])
     model = cal.ident_ours.robot
     p_lm = model.fk(data.q_nominal[tr] + cal.train_targets)[:, :3, 3]

@@ -276,7 +276,7 @@ def read_tuned(path) -> pipeline.Tuned:
         raise FileNotFoundError(f"{path}: no tuning file; make it with `python studies/tuning.py --out "
                                 f"{path.parent}` (a few minutes), or give --tuning FILE")
     reported = set(pipeline.REPORT_SEEDS) | {pipeline.PAPER_SEED}
-    chosen = {}
+    chosen, scores = {}, {}  # per parameter: the chosen candidate, and its validation_mm per seed
     with path.open(newline="") as handle:
         reader = csv.DictReader(handle)
         missing = [c for c in COLUMNS if c not in (reader.fieldnames or ())]
@@ -302,12 +302,16 @@ def read_tuned(path) -> pipeline.Tuned:
                 if previous != row["candidate"]:
                     raise TuningFileError(f"{path}, row {k}, column 'chosen': a second chosen candidate for "
                                           f"{row['parameter']!r} ({row['candidate']!r}, after {previous!r})")
+                try:
+                    scores.setdefault(row["parameter"], []).append(float(row["validation_mm"]))
+                except ValueError:
+                    raise TuningFileError(f"{path}, row {k}, column 'validation_mm': {row['validation_mm']!r} is "
+                                          "not a number") from None
     tuned = pipeline.Tuned()
     for label in chosen.values():
         tuned = tuned.replace(**parse_candidate(label))
-    scores = chosen_scores(path)
     if all(m in scores for m in pipeline.MODEL_BASELINES):
-        tuned = tuned.replace(hybrid_base=better_model({m: scores[m][1] for m in pipeline.MODEL_BASELINES}))
+        tuned = tuned.replace(hybrid_base=better_model({m: float(np.mean(scores[m])) for m in pipeline.MODEL_BASELINES}))
     return tuned
 
 
