@@ -194,6 +194,7 @@ class Prepared:
     data: Dataset
     seed: object
     quick: bool
+    identification: object  #: the measurements of the identification poses (Measurements)
     ident_paper: IdentificationResult
     ident_ours: IdentificationResult
     optimisation: BatchedOptimisation
@@ -232,7 +233,7 @@ def prepare(data: Dataset, seed, quick: bool = False, training=None, optimisatio
     tr = tr[targets.success]
     if tr.size < 10:
         raise RuntimeError(f"optimisation of the training poses failed: {targets.counts()}")
-    return Prepared(data, seed, quick, ident_paper, ident_ours, optimisation, tr, data.q_nominal[tr],
+    return Prepared(data, seed, quick, ident, ident_paper, ident_ours, optimisation, tr, data.q_nominal[tr],
                     targets.dq[targets.success], dropped, targets.status[targets.success])
 
 
@@ -271,7 +272,7 @@ def build(prep: Prepared, methods=METHODS, tuned: Tuned = Tuned(), hidden: int =
     data, ident_paper, ident_ours = prep.data, prep.ident_paper, prep.ident_ours
     nominal = puma560()
     model = nominal.with_hayati()
-    ident = data.measurements.subset(data.subsets.identification)
+    ident = prep.identification
     tr, q_train, dq_train = prep.training, prep.q_train, prep.dq_train
     lms_epochs = 200 if prep.quick else LMS_EPOCHS
     lm_iterations = 30 if prep.quick else LM_ITERATIONS
