@@ -145,12 +145,8 @@ class GaussianProcessCompensator(_LearnedCorrections):
     **One GP for all joints (default) or one per joint.** With ``per_joint=False`` one kernel serves the
     ``n`` standardised outputs (one factorisation per likelihood evaluation; the outputs' likelihoods
     summed); with ``per_joint=True`` each joint has its own GP, length scales and noise (realistic: the
-    wrist's corrections vary faster than the base's), at ``n`` times the cost. Measured on the default
-    simulation's 144 training poses x 6 joints (two restarts, one BLAS thread, a shared two-core machine;
-    the first fit in a process also pays ~1 s to import scikit-learn): shared 0.7-0.8 s (RBF), 0.65 s
-    (Matern 3/2), 1.0 s (Matern 5/2); per joint 2.4 s (RBF), 3.8 s, 4.5 s, for a held-out RMS error 10-20 %
-    smaller (RBF: 0.4-1.4 % of the corrections' spread about their mean, against 0.5-1.7 % shared). The
-    default is the shared GP, inside the study's ~2 s budget.
+    wrist's corrections vary faster than the base's), at about ``n`` times the cost. The default is the
+    shared GP, for the studies' time budget (one fit per seed and candidate).
 
     Parameters
     ----------
@@ -274,8 +270,7 @@ class MLPCompensator(_LearnedCorrections):
 
     One network with ``n`` linear outputs (the standardised corrections) on the ``n`` re-encoded inputs,
     trained by L-BFGS on ``1/2 mean |y - t|^2 + alpha / (2 P) |W|^2`` (scikit-learn's loss; ``W`` every
-    weight, not the biases), starting from weights drawn with ``seed``. Measured on 144 poses x 6 joints:
-    ~0.1 s (~700 L-BFGS iterations, converged).
+    weight, not the biases), starting from weights drawn with ``seed``.
 
     Parameters
     ----------
