@@ -180,3 +180,18 @@ def test_puma_plan_small():
     assert plan.value > criterion_value(M_i[rand].sum(axis=0), "D")
     # continuous bound (k times the relaxed design) >= the exact design
     assert plan.value <= plan.relaxed.value + M_i.shape[1] * np.log(30) + 1e-6
+
+
+@pytest.mark.parametrize("criterion", ["D", "I"])
+def test_exchange_and_relaxation_share_the_prior(criterion):
+    """The prior is per unit of design weight, as the relaxation takes it: the k poses' value is that of
+    ``Σ M_i + k P`` (exactly, to rounding 1e-12), and on 7 candidates the exchange's k = 3 design is the
+    exhaustive optimum of that objective, not of ``Σ M_i + P``."""
+    _, M_i = toy(7, 3, seed=5)
+    R = np.diag([1.0, 2.0, 0.5]) if criterion == "I" else None
+    P = 0.3 * np.eye(3)
+    plan = exact_design(M_i, 3, criterion, R, prior=P)
+    assert plan.value == pytest.approx(criterion_value(M_i[plan.selected].sum(0) + 3 * P, criterion, R), abs=1e-12)
+    best = max(criterion_value(M_i[list(c)].sum(0) + 3 * P, criterion, R)
+               for c in itertools.combinations(range(7), 3))
+    assert plan.value == pytest.approx(best, abs=1e-10)

@@ -48,6 +48,94 @@ SWAP_RTOL = 1e-10
 FACTOR_RTOL = 1e-12
 
 
+#: The share of :func:`candidate_poses` drawn on the box's three levels (its faces, edges, corners and centre).
+LEVEL_FRACTION = 0.5
+
+
+def candidate_poses(lower, upper, count, rng, level_fraction=LEVEL_FRACTION):
+    """Candidate joint sets in a box: uniform draws, and draws on the box's three levels per joint.
+
+    Optimal designs put their poses where the pose errors' sensitivities are
+    largest, mostly on the faces and corners of the region, which uniform
+    draws rarely reach (in 6 joints, one uniform draw in a million has every
+    joint in the outer 5 % of its range). So a share ``level_fraction`` of
+    the candidates has each joint at its lower bound, its middle or its upper
+    bound: distinct rows of the ``3ⁿ`` such combinations, drawn without
+    replacement (all of them when fewer than asked; the uniform draws make up
+    the count). The others are uniform in the box and also serve as the
+    region's sample (the I criterion's average, ``region = q[:n_uniform]``).
+
+    Parameters
+    ----------
+    lower, upper : array_like, shape (n,)
+        The box (rad; mm for prismatic joints), finite, ``lower <= upper``.
+    count : int
+        Number of candidates.
+    rng : numpy.random.Generator
+    level_fraction : float in [0, 1)
+
+    Returns
+    -------
+    q : ndarray, shape (count, n)
+        The uniform draws first, then the three-level draws.
+    n_uniform : int
+        How many of ``q``'s rows are uniform draws.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower <= upper)):
+        raise ValueError("the candidates' box needs finite bounds with lower <= upper")
+    if not 0.0 <= level_fraction < 1.0:
+        raise ValueError(f"level_fraction {level_fraction}: not in [0, 1)")
+    count, n = int(count), lower.size
+    n_levels = int(round(level_fraction * count))
+    if 3.0**n <= 1e6:  # distinct level rows: drawn without replacement (all 3ⁿ of them if fewer than asked)
+        codes = rng.choice(3**n, size=min(n_levels, 3**n), replace=False)
+        digits = (codes[:, None] // 3 ** np.arange(n)) % 3
+    else:  # 3ⁿ rows too many to enumerate; duplicates among n_levels draws are rare and removed below
+        digits = rng.integers(0, 3, (n_levels, n))
+    levels = np.stack([lower, 0.5 * (lower + upper), upper])[digits, np.arange(n)]
+    _, first = np.unique(levels, axis=0, return_index=True)  # a joint with lower == upper repeats its levels
+    levels = levels[np.sort(first)]
+    n_uniform = count - len(levels)
+    uniform = rng.uniform(lower, upper, (n_uniform, n))
+    return np.concatenate([uniform, levels]), n_uniform
+
+
+def region_matrix(robot, q, frames=False, free=None, marker=None) -> np.ndarray:
+    """``R = mean_n H_nᵀ H_n`` over the region's poses: the I criterion's weight (unit-free, ``(p, p)``).
+
+    ``H_n`` (``3 x p``) is the position rows of the identification Jacobian
+    at ``q[n]``, scaled as :func:`information_matrices` (per 1 mm or 1 mrad
+    of error), so ``trace(R C)`` is the mean predicted position variance
+    (mm²) over the region for a scaled-parameter covariance ``C``.
+
+    Parameters
+    ----------
+    robot : DHRobot or chain
+    q : array_like, shape (N, n)
+        The region's poses (rad; mm for prismatic joints).
+    frames : bool
+    free : array_like of bool, shape (L,), optional
+    marker : array_like of int, shape (N,), optional
+
+    Returns
+    -------
+    ndarray, shape (p, p)
+    """
+    H = region_jacobians(robot, q, frames, free, marker)
+    return np.einsum("nij,nik->jk", H, H) / len(H)
+
+
+def region_jacobians(robot, q, frames=False, free=None, marker=None) -> np.ndarray:
+    """``(N, 3, p)`` position Jacobians of the free errors at ``q``, scaled as :func:`information_matrices`."""
+    q = np.atleast_2d(np.asarray(q, float))
+    L = len(robot.error_names(frames))
+    free = np.ones(L, bool) if free is None else np.asarray(free, bool)
+    kwargs = {} if marker is None else {"marker": marker}
+    G = robot.identification_jacobian(q, frames=frames, **kwargs)
+    return G[:, :3][:, :, free] * parameter_scales(robot, frames)[free]
+
+
 def information_matrices(robot, q, weights_diag, frames=False, marker=None, free=None) -> np.ndarray:
     """Per-pose information ``S G_iᵀ W G_i S`` of the free errors, scaled to be unit-free.
 
@@ -353,7 +441,8 @@ class PlanResult:
     swaps : int
     sweeps : int
     status : str
-        ``"converged"`` when no swap improves, ``"max_sweeps"`` otherwise.
+        ``"converged"`` when a whole sweep swaps nothing, ``"max_sweeps"`` when the sweeps ran out,
+        ``"singular"`` when the design's information is still singular (criterion ``-inf``) at the end.
     relaxed : RelaxedDesign
     seconds : float
         The whole of :func:`exact_design`, the relaxation included if it ran there.
@@ -383,8 +472,10 @@ def _factors(M_i):
     return np.swapaxes(vecs * np.sqrt(evals)[:, None, :], 1, 2), rank
 
 
-def _swap_values(F, sel_mask, selected, M, criterion, R, base_value):
-    """``(N, k)`` criterion after swapping selected pose ``j`` (column) for candidate ``i`` (row).
+def _swap_values(F, sel_mask, selected, M, criterion, R, base_value, columns=None):
+    """``(N, len(columns))`` criterion after swapping selected pose ``selected[c]`` for candidate ``i`` (row).
+
+    ``columns``: the positions ``c`` in ``selected`` to score (default all).
 
     Rank updates on ``M`` (current information, positive definite): with
     ``U = [F_iᵀ F_jᵀ]``, ``S = diag(I, -I)``, ``D = S + Uᵀ M⁻¹ U``:
@@ -393,16 +484,18 @@ def _swap_values(F, sel_mask, selected, M, criterion, R, base_value):
     """
     N, r, p = F.shape
     Minv = np.linalg.inv(M)
-    Z = np.einsum("pq,nrq->npr", Minv, F)  # (N, p, r) = M⁻¹ F_iᵀ
-    A = np.einsum("nrp,nps->nrs", F, Z)  # F_i M⁻¹ F_iᵀ
+    FM = F @ Minv  # (N, r, p) = F_i M⁻¹ (matmul, not einsum: BLAS)
+    Z = np.swapaxes(FM, 1, 2)  # (N, p, r) = M⁻¹ F_iᵀ
+    A = FM @ np.swapaxes(F, 1, 2)  # F_i M⁻¹ F_iᵀ
     if criterion != "D":
-        RZ = np.einsum("pq,nqr->npr", R, Z)
-        E_ii = np.einsum("npr,nps->nrs", Z, RZ)
+        RZ = R @ Z
+        E_ii = FM @ RZ
     eye = np.eye(r)
-    out = np.full((N, len(selected)), -np.inf)
+    columns = range(len(selected)) if columns is None else columns
+    out = np.full((N, len(columns)), -np.inf)
     cand = np.flatnonzero(~sel_mask)
-    for col, j in enumerate(selected):
-        C = np.einsum("nrp,ps->nrs", F[cand], Z[j])  # F_i M⁻¹ F_jᵀ
+    for col, j in enumerate(np.asarray(selected)[list(columns)]):
+        C = F[cand] @ Z[j]  # F_i M⁻¹ F_jᵀ
         top = np.concatenate([eye + A[cand], C], axis=2)
         bottom = np.concatenate([-np.swapaxes(C, 1, 2), np.broadcast_to(eye - A[j], C.shape)], axis=2)
         SD = np.concatenate([top, bottom], axis=1)  # S D: det M' / det M
@@ -414,7 +507,7 @@ def _swap_values(F, sel_mask, selected, M, criterion, R, base_value):
         D = SD.copy()
         D[:, r:, :] *= -1.0
         D[~ok] = np.eye(2 * r)
-        E_ij = np.einsum("npr,ps->nrs", RZ[cand], Z[j])
+        E_ij = np.swapaxes(RZ[cand], 1, 2) @ Z[j]
         E = np.concatenate([np.concatenate([E_ii[cand], E_ij], axis=2),
                             np.concatenate([np.swapaxes(E_ij, 1, 2),
                                             np.broadcast_to(E_ii[j], E_ij.shape)], axis=2)], axis=1)
@@ -427,11 +520,12 @@ def exact_design(M_i, k, criterion="D", R=None, prior=None, relaxed=None, max_sw
                  solver="CLARABEL", prune=400) -> PlanResult:
     """``k`` distinct poses: the relaxation rounded to its ``k`` largest weights, then a Fedorov exchange.
 
-    Each sweep evaluates every swap of a selected pose for an unselected
-    one (rank updates, :func:`_swap_values`) and takes the best if it raises
-    the criterion by more than :data:`SWAP_RTOL`; the criterion is then
-    recomputed from scratch and checked not to have dropped. Stops when no
-    swap improves (``"converged"``) or after ``max_sweeps``.
+    A sweep visits each selected pose in turn (the modified Fedorov exchange
+    of Cook & Nachtsheim, 1980), scores its swap for every unselected
+    candidate (rank updates, :func:`_swap_values`) and takes the best at once
+    if it raises the criterion by more than :data:`SWAP_RTOL`; the criterion
+    is then recomputed from scratch and checked not to have dropped. Stops
+    when a whole sweep swaps nothing (``"converged"``) or after ``max_sweeps``.
 
     Parameters
     ----------
@@ -440,7 +534,12 @@ def exact_design(M_i, k, criterion="D", R=None, prior=None, relaxed=None, max_sw
     k : int
         Number of poses.
     criterion : {"D", "A", "I"}
-    R, prior : array_like, shape (p, p), optional
+    R : array_like, shape (p, p), optional
+    prior : array_like, shape (p, p), optional
+        Prior precision per unit of design weight, as :func:`relaxed_design` takes it: the ``k`` poses'
+        information is ``Σ_{selected} M_i + k P`` (``k`` times the relaxation's ``Σ w_i M_i + P`` at
+        ``w_i = 1/k``), so relaxation, rounding and exchange optimise one objective. With a prior
+        precision ``P₀`` (per mm² of parameters) and noise ``σ``, pass ``P = σ² P₀ / k``.
     relaxed : RelaxedDesign, optional
         A relaxation already solved on these ``M_i``; default solved here
         with ``solver``: :func:`relaxed_design`, or with more than ``prune``
@@ -473,7 +572,7 @@ def exact_design(M_i, k, criterion="D", R=None, prior=None, relaxed=None, max_sw
         if ranks[:k].sum() < p:
             raise ValueError(f"k = {k} poses of at most rank {ranks[0]} each cannot determine the {p} free "
                              f"parameters without a prior: choose k >= {int(np.ceil(p / max(ranks[0], 1)))}")
-    P = np.zeros((p, p)) if prior is None else np.asarray(prior, float)
+    P = np.zeros((p, p)) if prior is None else k * np.asarray(prior, float)  # k poses of weight 1/k each
     if relaxed is None:
         if prune is not None and N > prune:
             relaxed = pruned_relaxed_design(M_i, criterion, R, prior, solver, keep=prune)
@@ -493,26 +592,34 @@ def exact_design(M_i, k, criterion="D", R=None, prior=None, relaxed=None, max_sw
     ridge = 0.0
     while sweeps < max_sweeps:
         sweeps += 1
-        M = info(selected)
-        if not np.isfinite(value):  # a singular start: score the swaps on a slightly regularised M
-            ridge = 1e-9 * max(np.trace(M) / p, 1e-300)
-        base = criterion_value(M + ridge * np.eye(p), criterion, R)
-        mask = np.zeros(N, bool)
-        mask[selected] = True
-        scores = _swap_values(F, mask, selected, M + ridge * np.eye(p), criterion, R, base)
-        i, col = np.unravel_index(np.argmax(scores), scores.shape)
-        if not scores[i, col] > base + SWAP_RTOL * max(1.0, abs(base)):
+        swapped = False
+        for col in range(k):  # modified Fedorov: each selected pose in turn, swapped at once if that helps
+            M = info(selected)
+            if not np.isfinite(value):  # a singular start: score the swaps on a slightly regularised M
+                ridge = 1e-9 * max(np.trace(M) / p, 1e-300)
+            base = criterion_value(M + ridge * np.eye(p), criterion, R)
+            mask = np.zeros(N, bool)
+            mask[selected] = True
+            scores = _swap_values(F, mask, selected, M + ridge * np.eye(p), criterion, R, base, columns=[col])[:, 0]
+            i = int(np.argmax(scores))
+            if not scores[i] > base + SWAP_RTOL * max(1.0, abs(base)):
+                continue
+            trial = selected.copy()
+            trial[col] = i
+            new = criterion_value(info(trial), criterion, R)
+            if not (new > value or (not np.isfinite(value) and ridge > 0)):
+                continue  # the update's predicted gain did not survive exact recomputation
+            assert new >= value, "the exchange lowered the criterion"
+            selected, value = trial, new
+            swaps += 1
+            swapped = True
+            history.append(value)
+            ridge = 0.0
+        if not swapped:
             status = "converged"
             break
-        trial = np.sort(np.append(np.delete(selected, col), i))
-        new = criterion_value(info(trial), criterion, R)
-        if not (new > value or (not np.isfinite(value) and ridge > 0)):
-            status = "converged"  # the update's predicted gain did not survive exact recomputation
-            break
-        assert new >= value, "the exchange lowered the criterion"
-        selected, value = trial, new
-        swaps += 1
-        history.append(value)
-        ridge = 0.0
+    if not np.isfinite(value):
+        status = "singular"  # no swap found a design of full rank: the criterion is -inf
+    selected = np.sort(selected)
     return PlanResult(selected, value_rounded, value, swaps, sweeps, status, relaxed,
                       time.perf_counter() - t0, history)

@@ -64,6 +64,39 @@ def drift_lines(out) -> list:
     ]
 
 
+def planning_lines(out) -> list:
+    """The section on planning the measurement (``planning*.csv``, :mod:`invcal.study.planning`)."""
+    from . import planning
+
+    summary = pd.read_csv(out / "planning_summary.csv").to_dict("records")
+    rows = pd.read_csv(out / "planning.csv").to_dict("records")
+    reach = pd.read_csv(out / "planning_reach.csv").to_dict("records")
+    designs = pd.read_csv(out / "planning_designs.csv").to_dict("records")
+    record = json.loads((out / "planning.json").read_text())["config"]
+    gaps = [d["relaxation_gap_relative"] for d in designs]
+    region_gaps = [d["relaxation_gap_region_relative"] for d in designs]
+    return [
+        "## Beyond the paper: which poses to measure, and how many",
+        "",
+        f"`studies/planning.py` (`planning.png`, `planning_summary.csv`): {len(record['poses'])} pose counts K from "
+        f"{min(record['poses'])} to {max(record['poses'])}, chosen four ways in the joint box the paper's grid spans: "
+        f"planned (`invcal plan`'s I-optimal design from {record['candidates']} candidates, on the nominal robot), "
+        "random (uniform in the box), K of the candidates' three-level rows at random, and K of the paper's grid; "
+        f"each measured on {record['robots']} simulated robots with random geometric errors (random, level and grid "
+        "designs drawn afresh for each), identified with the base and tool, and scored on "
+        f"{record['held_out']} held-out poses uniform in the box, against the noise-free truth. CMM: "
+        f"{record['cmm_sigma_mm'] * 1e3:g} µm and {record['cmm_sigma_rad'] * 1e3:g} mrad of noise; tracker: positions "
+        f"only, {record['tracker_sigma_mm'] * 1e3:g} µm + {record['tracker_sigma_mm_per_m'] * 1e3:g} µm/m. The "
+        f"relaxation's relative Kiefer-Wolfowitz gap is at most {max(gaps):.1g} over the candidates and "
+        f"{max(region_gaps):.1g} against {designs[0]['fresh_region_poses']} fresh poses of the box "
+        "(`planning_designs.csv`). The grid fills only a correlated part of the box, so it is scored partly outside "
+        "its own distribution.",
+        "",
+        *planning.findings(summary, rows, reach, designs),
+        "",
+    ]
+
+
 def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
     out = Path(out)
     t2r = pd.read_csv(out / "table2_residuals.csv")
@@ -377,6 +410,9 @@ def write_report(out: Path, seed: int, seconds: dict, quick: bool) -> Path:
         f" (at most {100 * cost_r.max() / 25_000:.2f} % of the 25 ms cycle). `python benchmarks/run.py` compares"
         " the engines with other tools.",
         "",
+    ]
+    lines += planning_lines(out)
+    lines += [
         "## Not reproduced, and why",
         "",
         "- The paper's real measurements: everything here runs on a simulated robot whose non-geometric errors we"

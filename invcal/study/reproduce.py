@@ -18,6 +18,7 @@ from . import (
     fig6,
     fig7_9,
     generalisation,
+    planning,
     table2,
     table3,
     table3_seeds,
@@ -28,7 +29,7 @@ from .tuning import read_tuned
 
 STUDIES = (("table2", table2), ("table3", table3), ("table3_seeds", table3_seeds), ("table4", table4),
            ("explain", explain), ("fig4", fig4), ("fig5", fig5), ("fig6", fig6), ("fig7_9", fig7_9), ("cost", cost),
-           ("generalisation", generalisation))
+           ("generalisation", generalisation), ("planning", planning))
 
 
 def reproduce(out="results", seed=1996, quick=False, stream=None, tuning=None) -> list:
