@@ -81,7 +81,10 @@ def parallel_map(function, args, workers) -> list:
         return [function(*a) for a in args]
     import multiprocessing
 
-    pool = multiprocessing.get_context().Pool(min(workers, len(args)), initializer=_ignore_sigint)
+    # not "fork": a process forked while another thread (a Dask or BLAS pool, a solver's) holds a lock can
+    # deadlock in the child; the forkserver forks workers from a fresh single-threaded server
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    pool = multiprocessing.get_context(method).Pool(min(workers, len(args)), initializer=_ignore_sigint)
     try:
         pending = pool.starmap_async(function, args, chunksize=1)
         while True:

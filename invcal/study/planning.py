@@ -148,7 +148,7 @@ def plan_designs(instrument, seed, quick):
     fresh = np.random.default_rng(np.random.SeedSequence([seed, 16, 5, INSTRUMENTS.index(instrument)])).uniform(
         lower, upper, (FRESH_QUICK if quick else FRESH, len(lower)))
     M_fresh = information_matrices(model, fresh, w, frames=True, free=free)
-    planned, rows, relaxed = {}, [], None
+    planned, rows, relaxed, seconds = {}, [], None, {}
     for K in (POSES_QUICK if quick else POSES):
         plan = exact_design(Ms, K, "I", R=R, relaxed=relaxed)
         if relaxed is None:  # against fresh poses of the region too: is the relaxation optimal over the region?
@@ -156,19 +156,20 @@ def plan_designs(instrument, seed, quick):
                 [plan.relaxed.weights, np.zeros(len(fresh))]), "I", R)
         relaxed = plan.relaxed  # the relaxation does not depend on K: solved once
         planned[K] = q[plan.selected]
+        seconds[K] = float(plan.seconds)
         solved = relaxed.status == "optimal"
         rows.append({"instrument": instrument, "poses": K, "candidates": len(q), "free_parameters": int(free.sum()),
                      "relaxation_status": relaxed.status, "relaxation_solver": relaxed.solver,
                      "relaxation_gap": float(relaxed.gap), "relaxation_gap_relative": float(relaxed.relative_gap),
                      "criterion_rounded": float(plan.value_rounded), "criterion_exchanged": float(plan.value),
-                     "exchange_status": plan.status, "swaps": int(plan.swaps), "seconds": float(plan.seconds),
+                     "exchange_status": plan.status, "swaps": int(plan.swaps),
                      "relaxed_bound_rms_mm": _relaxed_bound(Ms, relaxed.weights, K, R, noise, relaxed.gap)
                      if solved else float("nan"),
                      "fresh_region_poses": len(fresh), "relaxation_gap_region": float(gap_region),
                      "relaxation_gap_region_relative": float(gap_region / max(abs(relaxed.value), 1e-300)),
                      "relaxed_bound_region_rms_mm": _relaxed_bound(Ms, relaxed.weights, K, R, noise, gap_region)
                      if solved else float("nan")})
-    return {"planned": planned, "levels": q[n_uniform:], "free": free, "R": R, "rows": rows}
+    return {"planned": planned, "levels": q[n_uniform:], "free": free, "R": R, "rows": rows, "seconds": seconds}
 
 
 def _relaxed_bound(Ms, weights, K, R, noise, gap):
@@ -260,7 +261,9 @@ def compute(out, seed=1996, quick=False, workers=None):
         "tracker_sigma_mm_per_m": SimulationConfig.tracker_sigma_mm_per_m,
         "balance_mm_per_rad": BALANCE_MM_PER_RAD, "reference_random": REFERENCE_RANDOM,
         "reach_fit_min_poses": REACH_FIT_MIN_POSES,
-        "region_lower_rad": lower.tolist(), "region_upper_rad": upper.tolist()}))
+        "region_lower_rad": lower.tolist(), "region_upper_rad": upper.tolist()},
+        wall_time={"design_seconds": {i: {str(K): t for K, t in plan["seconds"].items()}
+                                      for i, plan in zip(INSTRUMENTS, plans)}}))
     return files
 
 
