@@ -206,8 +206,24 @@ def task_fk_jacobian(ctx):
     T_pin[:, :3, 3] *= MM_PER_M
     J_pin[:, :3] *= MM_PER_M
     residual = max(np.abs(T - T_pin).max(), np.abs(J - J_pin).max())
+    from invcal.model.compiled_kinematics import CompiledKinematics
+
+    compiled = CompiledKinematics(robot)  # compiled (or loaded) here: the compile task reports its time
+    Tc, Jc = compiled.fk_jacobian(q)
+    alloc_c = median_us(lambda: compiled.fk_jacobian(q), repeats, N)
+    out = (np.empty_like(Tc), np.empty_like(Jc))
+    compiled.fk_jacobian(q, out=out)
+    ours_c = median_us(lambda: compiled.fk_jacobian(q, out=out), repeats, N)
+    residual_c = max(np.abs(Tc - T).max(), np.abs(Jc - J).max(), np.abs(out[0] - T).max(),
+                     np.abs(out[1] - J).max())  # against the numpy engine
+    how = ("CasADi C, " if compiled.compiled else "NOT compiled (fallback), ") + f"{compiled._batched.threads} threads"
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
                 target_met=ours <= 0.5),
+            row("fk_jacobian", "invcal_compiled", N, ours_c, residual_c, target="<= 0.1 us/point",
+                target_met=ours_c <= 0.1 and compiled.compiled,
+                note=how + ", into preallocated arrays (out=); residual against the numpy engine"),
+            row("fk_jacobian", "invcal_compiled_alloc", N, alloc_c, residual_c,
+                note=how + ", new arrays each call (as invcal_batched)"),
             row("fk_jacobian", "pinocchio_loop", N, theirs, 0.0, note=f"pinocchio {pin.__version__}")]
     return relate(rows, "pinocchio_loop")
 
@@ -282,6 +298,18 @@ def task_inverse(ctx):
     batched = median_us(lambda: solve_pose(robot, T, q0), repeats, Nb)
     rows = [row("inverse", "invcal_batched_lm", Nb, batched, position_residual(T, robot.fk(sol.q)),
                 iterations=float(sol.iterations.mean()), note=f"converged {sol.converged.mean():.3f}")]
+
+    from invcal.compensate.compiled_inverse import CompiledInverse
+
+    inverse = CompiledInverse(robot)
+    q_c, conv_c, fast_c = inverse.solve(T, q0)
+    compiled_us = median_us(lambda: inverse.solve(T, q0), repeats, Nb)
+    rows.append(row("inverse", "invcal_compiled_batched", Nb, compiled_us, position_residual(T, robot.fk(q_c)),
+                    target="<= 2 us/point to 1e-9 mm", target_met=bool(compiled_us <= 2.0 and conv_c.all()
+                                                                       and inverse.compiled),
+                    note=f"{'CasADi C' if inverse.compiled else 'NOT compiled (fallback)'}, 4 Newton steps; "
+                         f"fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
+                         f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
 
     realtime = RealtimeCompensator(KinematicCalibration(robot))
     out = [realtime(Tl[k], q0l[k]) for k in range(Nl)]
@@ -429,17 +457,22 @@ def task_single_point(ctx):
     T, q0, M = cal.data.desired[idx], cal.data.q_nominal[idx], cal.data.measurements.T[idx]
     rows = []
     for name in pipeline.METHODS[1:]:
-        comp = cal.compensators[name]
-        rt = RealtimeCompensator(comp)
+        # Table 3's optimisation is IPOPT's (its row below); its real-time form is the batched LM engine's
+        comp = cal.fast_optimisation if name == "optimisation" else cal.compensators[name]
+        try:
+            rt = RealtimeCompensator(comp)
+        except TypeError:  # the practitioner's baselines without a real-time form (GP, MLP, ...)
+            continue
         out = [rt(T[k], q0[k], M[k]) for k in range(K)]
         us = median_us(lambda: [rt(T[k], q0[k], M[k]) for k in range(K)], repeats, K)
         q = np.array([o.q for o in out])
         batched = median_us(lambda: [cal.compensate(name, idx[k : k + 1]) for k in range(min(K, 20))],
                             max(3, repeats // 3), min(K, 20))
         rows.append(row("single_point", name, K, us, evaluate(cal.truth, T, q)[0].max(),
-                        target="< 100 us", target_met=us < 100.0, speedup=CYCLE_US / us, baseline="25 ms cycle",
-                        note=f"fast path {np.mean([o.fast for o in out]):.2f}; batched API on one pose "
-                             f"{batched:.0f} us"))
+                        target="<= 5 us", target_met=bool(us <= 5.0 and rt.compiled), speedup=CYCLE_US / us,
+                        baseline="25 ms cycle",
+                        note=f"{'CasADi C' if rt.compiled else 'NOT compiled (fallback)'}; fast path "
+                             f"{np.mean([o.fast for o in out]):.2f}; batched API on one pose {batched:.0f} us"))
     ipopt = IpoptOptimisation(cal.ident_ours.robot)
     res = ipopt.compensate(T, q0, M)
     us = median_us(lambda: ipopt.compensate(T, q0, M), max(1, repeats // 5), K)
@@ -450,7 +483,9 @@ def task_single_point(ctx):
 
 def task_reproduce(ctx):
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "invcal", "reproduce", "--out", out] + (["--quick"] if ctx.quick else [])
+        cmd = [sys.executable, "-m", "invcal", "reproduce", "--out", out,
+               "--tuning", str(Path(__file__).resolve().parents[1] / "results" / "tuning.csv")] + \
+            (["--quick"] if ctx.quick else [])
         t0 = time.perf_counter()
         done = subprocess.run(cmd, capture_output=True, text=True)
         seconds = time.perf_counter() - t0
@@ -511,9 +546,30 @@ def task_tracker_convergence(ctx):
     return rows
 
 
+def task_compile(ctx):
+    """What the run compiled or loaded (:data:`invcal.model.compiled.EVENTS`): compile time, never per point.
+
+    Run last: it reports the compilations of every task before it. The benchmark runs with its own empty
+    cache folder (``main``), so every library is compiled here once: the first run's cost.
+    """
+    from invcal.model import compiled
+
+    rows = []
+    for name, key, action, seconds in compiled.EVENTS:
+        rows.append(row("compile", name, 1, seconds * 1e6, np.nan,
+                        note=f"{action} in {seconds:.3f} s; {key if action == 'fallback' else 'key ' + key}"))
+    total = sum(e[3] for e in compiled.EVENTS if e[2] == "compiled")
+    rows.append(row("compile", "total", len(compiled.EVENTS), total * 1e6, np.nan,
+                    note=f"{sum(e[2] == 'compiled' for e in compiled.EVENTS)} compiled, "
+                         f"{sum(e[2] == 'loaded' for e in compiled.EVENTS)} loaded, "
+                         f"{sum(e[2] == 'fallback' for e in compiled.EVENTS)} fallback; compiler "
+                         f"{(compiled.compiler() or ('', 'none'))[1]}, flags {' '.join(compiled.FLAGS)}"))
+    return rows
+
+
 TASKS = {"fk_jacobian": task_fk_jacobian, "rotations": task_rotations, "inverse": task_inverse, "hopfield": task_hopfield,
          "pisigma": task_pisigma, "identification": task_identification, "single_point": task_single_point,
-         "reproduce": task_reproduce, "tracker_convergence": task_tracker_convergence}
+         "reproduce": task_reproduce, "tracker_convergence": task_tracker_convergence, "compile": task_compile}
 
 
 # --------------------------------------------------------------------------- output
@@ -598,6 +654,14 @@ def main(argv=None):
 
     from invcal.fileio import atomic_write_text
 
+    # an empty cache of compiled libraries: the compile task reports what a first run compiles
+    if "INVCAL_CACHE_DIR" not in os.environ:
+        import atexit
+        import shutil
+
+        cache = tempfile.mkdtemp(prefix="invcal-benchmark-cache-")
+        atexit.register(shutil.rmtree, cache, True)
+        os.environ["INVCAL_CACHE_DIR"] = cache
     ctx = Context(args.quick)
     info = machine()
     print(f"machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, numpy {info['numpy']}",
@@ -630,7 +694,7 @@ def main(argv=None):
     atomic_write_text(out.with_suffix(".md"), table)
     if args.readme:
         update_readme(args.readme, table)
-    for task in sorted({t for t, _ in missed}):
+    for task in sorted({t for t, _ in missed} - {"reproduce"}):  # reproduce runs in a subprocess: nothing to profile
         text = profile_text(TASKS[task], ctx)
         path = out.with_name(f"{out.stem}_profile_{task}.txt")
         atomic_write_text(path, text)

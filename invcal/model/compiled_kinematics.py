@@ -1,0 +1,80 @@
+"""The chain's poses and geometric Jacobians through compiled C (:mod:`invcal.model.compiled`).
+
+The numpy engine (:meth:`invcal.DHRobot.fk_jacobian`) stays the reference;
+this one evaluates the same chain, written once in
+:func:`invcal.model.symbolic.geometric_jacobian`, as CasADi-generated C over
+chunks of points. With compilation off it runs on CasADi's virtual machine
+(same values, slower).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .compiled import BatchedFunction
+from .symbolic import geometric_jacobian
+
+
+def fk_jacobian_function(robot, name="fk_jacobian") -> ca.Function:
+    """One point: ``q`` ``(n,)`` (rad) to the end frame and the geometric Jacobian, each transposed.
+
+    CasADi is column-major, so the outputs ``T.T`` (``4 x 4``, mm) and ``J.T`` (``n x 6``; mm/rad and
+    rad/rad) come out as ``T`` and ``J`` flattened row-wise: numpy's layout, no copy.
+    """
+    q = ca.SX.sym("q", robot.n)
+    J, T = geometric_jacobian(q, robot)
+    return ca.Function(name, [q], [ca.densify(T.T), ca.densify(J.T)], ["q"], ["T_rowmajor", "J_rowmajor"])
+
+
+class CompiledKinematics:
+    """``fk_jacobian`` of a :class:`~invcal.DHRobot` through compiled C.
+
+    Parameters
+    ----------
+    robot : DHRobot
+    chunk : int
+        Points per call of the compiled map (the compiled code's size grows with it only by a loop).
+
+    Attributes
+    ----------
+    compiled : bool
+        Whether the compiled library is in use (``False``: the fallback, CasADi's virtual machine).
+    """
+
+    def __init__(self, robot, chunk=1000):
+        self.n = robot.n
+        self._batched = BatchedFunction(fk_jacobian_function(robot), chunk)
+        self.compiled = self._batched.compiled
+
+    def fk_jacobian(self, q, out=None):
+        """End frames and geometric Jacobians, as :meth:`invcal.DHRobot.fk_jacobian`.
+
+        Parameters
+        ----------
+        q : array_like, shape (..., n)
+            Joint values (rad).
+        out : tuple of ndarray, optional
+            Preallocated ``(T (..., 4, 4), J (..., 6, n))`` (C-contiguous float64), written in place
+            and returned (:class:`invcal.model.compiled.BatchedFunction`).
+
+        Returns
+        -------
+        T : ndarray, shape (..., 4, 4)
+            End frames (mm).
+        J : ndarray, shape (..., 6, n)
+            Geometric Jacobians in world coordinates (mm/rad over rad/rad).
+        """
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 0 or q.shape[-1] != self.n:
+            raise ValueError(f"joint values must have shape (..., {self.n}), got {q.shape}")
+        batch = q.shape[:-1]
+        if out is not None:
+            T, J = out
+            if T.shape != batch + (4, 4) or J.shape != batch + (6, self.n):
+                raise ValueError(f"out: need T {batch + (4, 4)} and J {batch + (6, self.n)}, got {T.shape} and "
+                                 f"{J.shape}")
+            self._batched(q.reshape(-1, self.n), out=(T, J))
+            return T, J
+        T, J = self._batched(q.reshape(-1, self.n))
+        return T.reshape(batch + (4, 4)), J.reshape(batch + (6, self.n))

@@ -1,0 +1,428 @@
+"""Compiled CasADi functions (:mod:`invcal.model.compiled`) against their references.
+
+* the compiled kinematics against the numpy ``fk_jacobian``, over whole and padded chunks and threads;
+* the compiled Newton inverse against ``solve_pose``, with its hand-over to ``solve_pose``;
+* compilation off (``INVCAL_COMPILE=0``): the very function given, the same numbers;
+* the on-disk cache: compiled once, then loaded without the compiler; keyed by expression, CasADi
+  version and compiler identity;
+* the fallback when there is no compiler or compiling fails.
+
+Every test runs with ``INVCAL_CACHE_DIR`` in pytest's temporary folders, never ``~/.cache``.
+Tolerances: the numpy and compiled engines evaluate the same chain in different orders, so they
+agree to rounding: ~1e-13 mm on positions of ~1000 mm (a few ulps of 1.1e-13 mm) and ~1e-16 on
+unit rotation entries. 1e-9 mm is the library's convergence tolerance (three or more orders above
+that rounding) and 1e-12 the rotation one.
+"""
+
+import os
+import stat
+import subprocess
+import sys
+import textwrap
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from invcal import puma560
+from invcal.compensate.compiled_inverse import CompiledInverse
+from invcal.compensate.optimisation import KinematicCalibration
+from invcal.compensate.pisigma import PiSigma
+from invcal.compensate.realtime import RealtimeCompensator
+from invcal.compensate.solvers import solve_pose
+from invcal.measure.area import CalibrationArea
+from invcal.model import compiled
+from invcal.model.compiled import BatchedFunction, compile_function, function_key
+from invcal.model.compiled_kinematics import CompiledKinematics, fk_jacobian_function
+from invcal.model.puma560 import puma560_actual
+
+#: 1e-9 mm on positions, 1e-12 on rotation entries and angular Jacobian rows (see the module docstring).
+TOL_MM, TOL_ROT = 1e-9, 1e-12
+
+needs_compiler = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler ($CC or cc)")
+
+
+@pytest.fixture(scope="module")
+def shared_cache(tmp_path_factory):
+    """One cache for the module's engine tests, so each engine compiles once per run (not per test)."""
+    return tmp_path_factory.mktemp("casadi-cache")
+
+
+@pytest.fixture(autouse=True)
+def isolated(monkeypatch, shared_cache):
+    """Every test: the module's temporary cache, compilation on (whatever the caller's environment)."""
+    monkeypatch.setenv(compiled.CACHE, str(shared_cache))
+    monkeypatch.delenv(compiled.SWITCH, raising=False)
+
+
+@pytest.fixture
+def own_cache(monkeypatch, tmp_path):
+    """A fresh, empty cache folder of the test's own (for the tests that count its files)."""
+    folder = tmp_path / "cache"
+    monkeypatch.setenv(compiled.CACHE, str(folder))
+    return folder
+
+
+def small_function(scale=2.0, name="small"):
+    """A cheap function to compile (a fraction of a second): ``scale sin(x) + x0 x1``."""
+    x = ca.SX.sym("x", 3)
+    return ca.Function(name, [x], [scale * ca.sin(x) + x[0] * x[1]], ["x"], ["y"])
+
+
+def small_reference(x, scale=2.0):
+    return scale * np.sin(x) + x[0] * x[1]
+
+
+X = np.array([0.3, -1.2, 2.0])
+
+
+def script(path, body):
+    """An executable shell script at ``path``."""
+    path.write_text("#!/bin/sh\n" + textwrap.dedent(body))
+    path.chmod(path.stat().st_mode | stat.S_IXUSR)
+    return path
+
+
+def area_targets(robot, count, seed):
+    """``count`` desired poses of the calibration area (as ``benchmarks/run.py``) and their nominal joints."""
+    area = CalibrationArea()
+    T = area.poses_from_offsets(area.random_offsets(np.random.default_rng(seed), 2 * count, within="grid"))
+    q0, valid = area.commanded_joints(T)
+    assert valid.sum() >= count
+    return T[valid][:count], q0[valid][:count]
+
+
+def assert_kinematics_close(T, J, T_ref, J_ref):
+    np.testing.assert_allclose(T[..., :3, 3], T_ref[..., :3, 3], rtol=0, atol=TOL_MM)
+    np.testing.assert_allclose(T[..., :3, :3], T_ref[..., :3, :3], rtol=0, atol=TOL_ROT)
+    np.testing.assert_array_equal(T[..., 3, :], T_ref[..., 3, :])  # (0, 0, 0, 1), exactly
+    np.testing.assert_allclose(J[..., :3, :], J_ref[..., :3, :], rtol=0, atol=TOL_MM)  # mm/rad
+    np.testing.assert_allclose(J[..., 3:, :], J_ref[..., 3:, :], rtol=0, atol=TOL_ROT)  # rad/rad
+
+
+# --------------------------------------------------------------------------- 1. kinematics
+@needs_compiler
+def test_compiled_kinematics_equal_the_numpy_engine(rng):
+    robot = puma560()
+    engine = CompiledKinematics(robot)  # chunk 1000
+    assert engine.compiled
+    # 2537 = 2 whole chunks of 1000 (in place, shared by the threads) + 537 through the padded buffers
+    q = rng.uniform(-np.pi, np.pi, (2537, 6))
+    T, J = engine.fk_jacobian(q)
+    assert T.shape == (2537, 4, 4) and J.shape == (2537, 6, 6)
+    assert_kinematics_close(T, J, *robot.fk_jacobian(q))
+    # a batch shape, smaller than one chunk: the padded path alone, and the shape kept
+    qb = rng.uniform(-np.pi, np.pi, (3, 4, 6))
+    Tb, Jb = engine.fk_jacobian(qb)
+    assert Tb.shape == (3, 4, 4, 4) and Jb.shape == (3, 4, 6, 6)
+    assert_kinematics_close(Tb, Jb, *robot.fk_jacobian(qb))
+    with pytest.raises(ValueError, match=r"\(\.\.\., 6\)"):
+        engine.fk_jacobian(q[:, :5])
+
+
+@needs_compiler
+def test_batched_function_threads_and_chunks_give_identical_results(rng):
+    robot = puma560()
+    q = rng.uniform(-np.pi, np.pi, (2537, 6))  # 25 whole chunks of 100 and a padded one of 37
+    one = BatchedFunction(fk_jacobian_function(robot), chunk=100, threads=1)
+    two = BatchedFunction(fk_jacobian_function(robot), chunk=100, threads=2)
+    assert one.compiled and two.compiled
+    T1, J1 = one(q)
+    T2, J2 = two(q)
+    assert two._pool is not None  # the second thread did take chunks
+    # the same compiled code on the same chunks, whichever thread runs them: bit for bit
+    np.testing.assert_array_equal(T1, T2)
+    np.testing.assert_array_equal(J1, J2)
+    T_ref, J_ref = robot.fk_jacobian(q)
+    assert_kinematics_close(T1.reshape(-1, 4, 4), J1.reshape(-1, 6, 6), T_ref, J_ref)
+    # a padded chunk's padding does not leak: the last point alone gives the same row
+    T_last, J_last = one(q[-1:])
+    np.testing.assert_array_equal(T_last, T1[-1:])
+    np.testing.assert_array_equal(J_last, J1[-1:])
+    with pytest.raises(ValueError, match="different numbers of points"):
+        BatchedFunction(two_inputs(), chunk=4)(np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+def two_inputs():
+    x, y = ca.SX.sym("x", 2), ca.SX.sym("y", 2)
+    return ca.Function("two_inputs", [x, y], [x + 10 * y])
+
+
+@needs_compiler
+def test_batched_function_refuses_a_wrong_number_of_inputs():
+    """A missing input would be read through the buffer's pointer left by the previous call (stale or freed
+    memory), an extra one ignored: both are refused."""
+    batched = BatchedFunction(two_inputs(), chunk=4, threads=1)
+    x, y = np.ones((8, 2)), np.full((8, 2), 5.0)
+    np.testing.assert_array_equal(batched(x, y)[0], np.full((8, 2), 51.0))
+    y[:] = 7.0  # the buffer still points into y: leaving y out now computes with its new values
+    with pytest.raises(ValueError):
+        batched(x)
+    with pytest.raises(ValueError):
+        batched(x, y, y)
+
+
+# --------------------------------------------------------------------------- 2. inverse
+@needs_compiler
+def test_compiled_inverse_from_nominal_starts_equals_solve_pose():
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 1234, seed=1)  # 1 whole chunk of 1000 and a padded one of 234
+    engine = CompiledInverse(robot)
+    assert engine.compiled
+    q, converged, fast = engine.solve(T, q0)
+    # from the nominal joints (a few mm, a few mrad from the actual robot's) four Newton steps suffice
+    assert converged.all() and fast.all()
+    reached = robot.fk(q)
+    assert np.linalg.norm(reached[:, :3, 3] - T[:, :3, 3], axis=1).max() < TOL_MM
+    ref = solve_pose(robot, T, q0)
+    assert ref.converged.all()
+    # both meet 1e-9 mm and 1e-12 rad; the area stays 54 deg or more from the wrist singularity, so
+    # that pins the joints to ~1e-12 rad (1e-9 mm over lever arms of hundreds of mm): 1e-9 rad is slack
+    np.testing.assert_allclose(q, ref.q, rtol=0, atol=1e-9)
+
+
+@needs_compiler
+def test_compiled_inverse_hands_hard_points_to_solve_pose():
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 60, seed=3)
+    far, unreachable = np.arange(10, 13), np.arange(20, 23)
+    q0 = q0.copy()
+    q0[far, :3] += 0.5  # half a radian off on the arm joints: four Newton steps fall short
+    T = T.copy()
+    T[unreachable, :3, 3] *= 5.0  # about 2.5 m from the base: out of reach
+    hard = np.zeros(len(T), dtype=bool)
+    hard[far] = hard[unreachable] = True
+    q, converged, fast = CompiledInverse(robot).solve(T, q0)
+    np.testing.assert_array_equal(fast, ~hard)
+    # the hard points are solve_pose's, on the same inputs: its answers and its verdicts, exactly
+    ref = solve_pose(robot, T[hard], q0[hard])
+    np.testing.assert_array_equal(q[hard], ref.q)
+    np.testing.assert_array_equal(converged[hard], ref.converged)
+    assert ref.converged[:3].all() and not ref.converged[3:].any()  # far: solved; unreachable: not
+    assert converged[~hard].all()
+
+
+# --------------------------------------------------------------------------- 3. compilation off
+@pytest.fixture(scope="module")
+def pisigma():
+    """A cheap fitted pi-sigma: the actual Puma's joint corrections on the paper's calibration grid."""
+    robot = puma560_actual()
+    area = CalibrationArea()
+    grid = area.poses_from_offsets(area.grid_offsets())
+    q0, valid = area.commanded_joints(grid)
+    q0 = q0[valid]
+    dq = solve_pose(robot, grid[valid], q0).q - q0
+    return PiSigma(training="lm", epochs=20, ridge=0.1).fit(q0, dq)
+
+
+def engines(robot, pisigma):
+    return (CompiledKinematics(robot), CompiledInverse(robot), RealtimeCompensator(KinematicCalibration(robot)),
+            RealtimeCompensator(pisigma))
+
+
+@needs_compiler
+def test_compilation_off_gives_the_function_itself_and_the_same_results(monkeypatch, rng, pisigma):
+    robot = puma560_actual()
+    q = rng.uniform(-np.pi, np.pi, (1100, 6))
+    T, q0 = area_targets(robot, 40, seed=4)
+    on = engines(robot, pisigma)
+    assert all(e.compiled for e in on)
+
+    monkeypatch.setenv(compiled.SWITCH, "0")
+    assert not compiled.enabled()
+    f = small_function()
+    start = len(compiled.EVENTS)
+    assert compile_function(f) is f
+    assert compiled.EVENTS[start:] == [("small", "INVCAL_COMPILE=0", "fallback", 0.0)]
+    assert not BatchedFunction(f, chunk=4).compiled
+    off = engines(robot, pisigma)
+    assert not any(e.compiled for e in off)
+    assert off[2].function is off[2].expression and off[3].function is off[3].expression
+
+    # the same operations on CasADi's virtual machine instead of compiled C: equal to rounding (gcc
+    # -O3 without -ffast-math keeps IEEE order; only a contracted multiply-add could differ, by an ulp)
+    assert_kinematics_close(*on[0].fk_jacobian(q), *off[0].fk_jacobian(q))
+
+    q_on, conv_on, fast_on = on[1].solve(T, q0)
+    q_off, conv_off, fast_off = off[1].solve(T, q0)
+    assert conv_on.all() and fast_on.all() and conv_off.all() and fast_off.all()
+    # 1e-9 mm at the flange over lever arms up to ~1000 mm is 1e-12 rad
+    np.testing.assert_allclose(q_off, q_on, rtol=0, atol=TOL_ROT)
+    np.testing.assert_allclose(robot.fk(q_off)[:, :3, 3], robot.fk(q_on)[:, :3, 3], rtol=0, atol=TOL_MM)
+
+    for fast_on_engine, fast_off_engine in ((on[2], off[2]), (on[3], off[3])):
+        a = [fast_on_engine(T[k], q0[k]) for k in range(len(T))]
+        b = [fast_off_engine(T[k], q0[k]) for k in range(len(T))]
+        assert all(o.fast and o.success for o in a)
+        assert [(o.success, o.status, o.fast) for o in a] == [(o.success, o.status, o.fast) for o in b]
+        qa, qb = np.array([o.q for o in a]), np.array([o.q for o in b])
+        np.testing.assert_allclose(qb, qa, rtol=0, atol=TOL_ROT)  # 1e-12 rad: as the inverse above
+        np.testing.assert_allclose(robot.fk(qb)[:, :3, 3], robot.fk(qa)[:, :3, 3], rtol=0, atol=TOL_MM)
+
+
+@pytest.mark.parametrize("value, on", [("0", False), ("false", False), (" OFF ", False), ("no", False),
+                                       ("1", True), ("yes", True), ("", True)])
+def test_switch_values(monkeypatch, value, on):
+    monkeypatch.setenv(compiled.SWITCH, value)
+    assert compiled.enabled() is on
+
+
+# --------------------------------------------------------------------------- 4. cache
+@needs_compiler
+def test_cache_compiles_once_then_loads_without_the_compiler(monkeypatch, tmp_path, own_cache):
+    f = small_function()
+    key = function_key(f)
+    start = len(compiled.EVENTS)
+    g = compile_function(f)
+    assert [e[:3] for e in compiled.EVENTS[start:]] == [("small", key, "compiled")]
+    assert g.class_name() == "External"
+    # exactly the library, under its final name: no temporary build folder or partial file left
+    assert sorted(p.name for p in own_cache.iterdir()) == [f"small_{key}.so"]
+    # same formula, compiled C: the same operations, so rounding at most (values of order 1)
+    np.testing.assert_allclose(np.asarray(g(X)).ravel(), small_reference(X), rtol=0, atol=1e-15)
+
+    # an equal function built from scratch: the same key, loaded, and no process started at all
+    # (the compiler's identity is cached per $CC; a new $CC would run its --version first)
+    calls = []
+    real_run = subprocess.run
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: calls.append(a) or real_run(*a, **k))
+    h = compile_function(small_function())
+    assert [e[:3] for e in compiled.EVENTS[-1:]] == [("small", key, "loaded")] and calls == []
+    np.testing.assert_array_equal(np.asarray(h(X)), np.asarray(g(X)))  # the same library
+    monkeypatch.setattr(subprocess, "run", real_run)
+
+    # the key holds the compiler's identity (first line of --version), not its path: the same compiler
+    # behind another path (a logging wrapper) finds the library and is asked only for its --version
+    real_path, identity = compiled.compiler()
+    log = tmp_path / "wrapper.log"
+    wrapper = script(tmp_path / "cc-wrapper", f"""\
+        echo "$@" >> {log}
+        exec {real_path} "$@"
+        """)
+    monkeypatch.setenv("CC", str(wrapper))
+    assert compiled.compiler() == (str(wrapper), identity)
+    assert function_key(small_function()) == key
+    compile_function(small_function())
+    assert compiled.EVENTS[-1][2] == "loaded"
+    assert log.read_text().split("\n")[:-1] == ["--version"]
+
+    # no compiler at all: the cache is not consulted (the key needs the compiler's identity), so even
+    # with the library on disk the function runs on the virtual machine, with a warning
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    f2 = small_function()
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        assert compile_function(f2) is f2
+    assert compiled.EVENTS[-1] == ("small", "no compiler", "fallback", 0.0)
+    monkeypatch.delenv("CC")
+
+    # another expression: another key, another library beside the first
+    other = small_function(3.0)
+    other_key = function_key(other)
+    assert other_key != key
+    compile_function(other)
+    assert compiled.EVENTS[-1][1:3] == (other_key, "compiled")
+    assert sorted(p.name for p in own_cache.iterdir()) == sorted([f"small_{key}.so", f"small_{other_key}.so"])
+
+
+# --------------------------------------------------------------------------- 5. fallback
+@needs_compiler
+def test_no_compiler_falls_back_with_a_warning(monkeypatch, tmp_path, own_cache, rng):
+    monkeypatch.setenv("CC", str(tmp_path / "missing-cc"))
+    assert compiled.compiler() is None
+    f = small_function()
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        assert compile_function(f) is f
+    np.testing.assert_allclose(np.asarray(f(X)).ravel(), small_reference(X), rtol=0, atol=1e-15)
+    # an engine built on it runs on the virtual machine, with the numpy engine's values
+    robot = puma560()
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        engine = CompiledKinematics(robot, chunk=8)
+    assert not engine.compiled
+    q = rng.uniform(-np.pi, np.pi, (21, 6))  # two whole chunks of 8 and a padded 5
+    assert_kinematics_close(*engine.fk_jacobian(q), *robot.fk_jacobian(q))
+    assert not own_cache.exists()
+
+
+@needs_compiler
+def test_failing_compiler_falls_back_and_leaves_no_library(monkeypatch, tmp_path, own_cache):
+    log = tmp_path / "failing.log"
+    failing = script(tmp_path / "failing-cc", f"""\
+        if [ "$1" = "--version" ]; then echo "failing-cc 1.0"; exit 0; fi
+        echo "$@" >> {log}
+        echo "failing-cc: error: cannot compile" >&2
+        exit 1
+        """)
+    monkeypatch.setenv("CC", str(failing))
+    assert compiled.compiler() == (str(failing), "failing-cc 1.0")
+    f = small_function()
+    start = len(compiled.EVENTS)
+    with pytest.warns(RuntimeWarning, match=r"compiling small failed \(failing-cc: error: cannot compile\)"):
+        assert compile_function(f) is f
+    assert compiled.EVENTS[start:] == [("small", "compile failed: failing-cc: error: cannot compile", "fallback",
+                                        0.0)]
+    # it was asked to compile, with the library's flags
+    args = log.read_text().split()
+    assert args[:len(compiled.FLAGS)] == list(compiled.FLAGS) and args[-1].endswith("small.c")
+    # nothing left: no library, no build folder
+    assert list(own_cache.iterdir()) == []
+    np.testing.assert_allclose(np.asarray(f(X)).ravel(), small_reference(X), rtol=0, atol=1e-15)
+
+
+@needs_compiler
+def test_compiler_that_claims_success_but_writes_nothing_falls_back(monkeypatch, tmp_path, own_cache):
+    silent = script(tmp_path / "silent-cc", """\
+        if [ "$1" = "--version" ]; then echo "silent-cc 1.0"; fi
+        exit 0
+        """)
+    monkeypatch.setenv("CC", str(silent))
+    f = small_function()
+    with pytest.warns(RuntimeWarning, match="compiling small failed"):
+        assert compile_function(f) is f
+    assert compiled.EVENTS[-1][2] == "fallback"
+    assert list(own_cache.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- 6. key
+def test_function_key_is_stable_and_holds_the_casadi_version_and_flags(monkeypatch):
+    robot = puma560()
+    key = function_key(fk_jacobian_function(robot))
+    assert function_key(fk_jacobian_function(puma560())) == key  # rebuilt from scratch
+    assert len(key) == 32 and int(key, 16) >= 0
+    assert function_key(fk_jacobian_function(puma560_actual())) != key  # other parameters, other expression
+    assert function_key(fk_jacobian_function(robot, name="other")) != key
+    monkeypatch.setattr(ca, "__version__", ca.__version__ + ".test")
+    assert function_key(fk_jacobian_function(robot)) != key
+    monkeypatch.undo()
+    assert function_key(fk_jacobian_function(robot)) == key
+    monkeypatch.setattr(compiled, "FLAGS", compiled.FLAGS + ("-g",))
+    assert function_key(fk_jacobian_function(robot)) != key
+
+
+def test_function_key_is_the_same_in_another_process():
+    """The cache is for later runs: the key must not depend on anything of this process."""
+    code = ("from invcal import puma560; from invcal.model.compiled import function_key; "
+            "from invcal.model.compiled_kinematics import fk_jacobian_function; "
+            "print(function_key(fk_jacobian_function(puma560())))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=os.environ.copy())
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == function_key(fk_jacobian_function(puma560()))
+
+
+@needs_compiler
+def test_fk_jacobian_into_preallocated_arrays_is_the_same(tmp_path, monkeypatch):
+    """``out=`` writes the same values in place (bitwise: the same compiled code on the same chunks) and returns
+    the given arrays; wrong shapes or a non-contiguous array are refused."""
+    monkeypatch.setenv("INVCAL_CACHE_DIR", str(tmp_path))
+    robot = puma560()
+    q = np.random.default_rng(4).uniform(robot.lower, robot.upper, (1537, robot.n))
+    engine = CompiledKinematics(robot)
+    T, J = engine.fk_jacobian(q)
+    out = (np.full((1537, 4, 4), np.nan), np.full((1537, 6, robot.n), np.nan))
+    got = engine.fk_jacobian(q, out=out)
+    assert got[0] is out[0] and got[1] is out[1]
+    np.testing.assert_array_equal(out[0], T)
+    np.testing.assert_array_equal(out[1], J)
+    with pytest.raises(ValueError, match="out"):
+        engine.fk_jacobian(q, out=(np.empty((1537, 4, 4)), np.empty((1537, 6, 5))))
+    with pytest.raises(ValueError, match="out"):
+        engine.fk_jacobian(q[:10], out=(np.empty((20, 4, 4))[::2], np.empty((10, 6, robot.n))))
