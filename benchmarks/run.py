@@ -210,20 +210,21 @@ def task_fk_jacobian(ctx):
 
     compiled = CompiledKinematics(robot)  # compiled (or loaded) here: the compile task reports its time
     Tc, Jc = compiled.fk_jacobian(q)
-    alloc_c = median_us(lambda: compiled.fk_jacobian(q), repeats, N)
     out = (np.empty_like(Tc), np.empty_like(Jc))
     compiled.fk_jacobian(q, out=out)
-    ours_c = median_us(lambda: compiled.fk_jacobian(q, out=out), repeats, N)
+    alloc_c, ours_c = interleaved_us([lambda: compiled.fk_jacobian(q), lambda: compiled.fk_jacobian(q, out=out)],
+                                     repeats, N)
     residual_c = max(np.abs(Tc - T).max(), np.abs(Jc - J).max(), np.abs(out[0] - T).max(),
                      np.abs(out[1] - J).max())  # against the numpy engine
     how = ("CasADi C, " if compiled.compiled else "NOT compiled (fallback), ") + f"{compiled._batched.threads} threads"
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
                 target_met=ours <= 0.5),
-            row("fk_jacobian", "invcal_compiled", N, ours_c, residual_c, target="<= 0.1 us/point",
-                target_met=ours_c <= 0.1 and compiled.compiled,
-                note=how + ", into preallocated arrays (out=); residual against the numpy engine"),
-            row("fk_jacobian", "invcal_compiled_alloc", N, alloc_c, residual_c,
-                note=how + ", new arrays each call (as invcal_batched)"),
+            row("fk_jacobian", "invcal_compiled", N, alloc_c, residual_c, target="<= 0.1 us/point",
+                target_met=alloc_c <= 0.1 and compiled.compiled,
+                note=how + ", new arrays each call (as invcal_batched); residual against the numpy engine; wall "
+                "time on the machine's cores, the other rows on one"),
+            row("fk_jacobian", "invcal_compiled_out", N, ours_c, residual_c,
+                note=how + ", into preallocated arrays (out=); timed in turn with invcal_compiled"),
             row("fk_jacobian", "pinocchio_loop", N, theirs, 0.0, note=f"pinocchio {pin.__version__}")]
     return relate(rows, "pinocchio_loop")
 
@@ -461,7 +462,9 @@ def task_single_point(ctx):
         comp = cal.fast_optimisation if name == "optimisation" else cal.compensators[name]
         try:
             rt = RealtimeCompensator(comp)
-        except TypeError:  # the practitioner's baselines without a real-time form (GP, MLP, ...)
+        except TypeError as exc:  # the practitioner's baselines without a real-time form (GP, MLP, ...)
+            if "no real-time form" not in str(exc):
+                raise
             continue
         out = [rt(T[k], q0[k], M[k]) for k in range(K)]
         us = median_us(lambda: [rt(T[k], q0[k], M[k]) for k in range(K)], repeats, K)
@@ -559,8 +562,9 @@ def task_compile(ctx):
         rows.append(row("compile", name, 1, seconds * 1e6, np.nan,
                         note=f"{action} in {seconds:.3f} s; {key if action == 'fallback' else 'key ' + key}"))
     total = sum(e[3] for e in compiled.EVENTS if e[2] == "compiled")
-    rows.append(row("compile", "total", len(compiled.EVENTS), total * 1e6, np.nan,
-                    note=f"{sum(e[2] == 'compiled' for e in compiled.EVENTS)} compiled, "
+    rows.append(row("compile", "total", 1, total * 1e6, np.nan,
+                    note=f"compile time of the whole run, {total:.2f} s (µs in the per-point column); "
+                         f"{sum(e[2] == 'compiled' for e in compiled.EVENTS)} compiled, "
                          f"{sum(e[2] == 'loaded' for e in compiled.EVENTS)} loaded, "
                          f"{sum(e[2] == 'fallback' for e in compiled.EVENTS)} fallback; compiler "
                          f"{(compiled.compiler() or ('', 'none'))[1]}, flags {' '.join(compiled.FLAGS)}"))

@@ -20,6 +20,26 @@ settings.register_profile(
 settings.load_profile("invcal")
 
 
+def pytest_configure(config):
+    """The compiled libraries of a test run go to a folder of its own (removed at the end), never into the
+    user's cache: every run compiles what it uses, as a fresh machine would. A given ``INVCAL_CACHE_DIR`` is kept."""
+    import os
+    import tempfile
+
+    if "INVCAL_CACHE_DIR" not in os.environ:
+        config._invcal_cache = tempfile.TemporaryDirectory(prefix="invcal-test-cache-")
+        os.environ["INVCAL_CACHE_DIR"] = config._invcal_cache.name
+
+
+def pytest_unconfigure(config):
+    cache = getattr(config, "_invcal_cache", None)
+    if cache is not None:
+        import os
+
+        os.environ.pop("INVCAL_CACHE_DIR", None)
+        cache.cleanup()
+
+
 def random_robot(rng, n=6, offsets=True):
     """A D-H robot with arbitrary parameters: lengths up to 500 mm, any twist."""
     from invcal import DHRobot

@@ -291,20 +291,27 @@ def test_cache_compiles_once_then_loads_without_the_compiler(monkeypatch, tmp_pa
     np.testing.assert_array_equal(np.asarray(h(X)), np.asarray(g(X)))  # the same library
     monkeypatch.setattr(subprocess, "run", real_run)
 
-    # the key holds the compiler's identity (first line of --version), not its path: the same compiler
-    # behind another path (a logging wrapper) finds the library and is asked only for its --version
-    real_path, identity = compiled.compiler()
+    # the key holds the compiler's identity: its command line and the first line of its --version, so the
+    # same compiler behind another command (a wrapper that might add flags) gets its own library
+    (real_path, *_), identity = compiled.compiler()
     log = tmp_path / "wrapper.log"
     wrapper = script(tmp_path / "cc-wrapper", f"""\
         echo "$@" >> {log}
         exec {real_path} "$@"
         """)
     monkeypatch.setenv("CC", str(wrapper))
-    assert compiled.compiler() == (str(wrapper), identity)
-    assert function_key(small_function()) == key
+    command, wrapped_identity = compiled.compiler()
+    assert command == [str(wrapper)] and wrapped_identity.startswith(f"{wrapper}: ")
+    assert wrapped_identity.split(": ", 1)[1] == identity.split(": ", 1)[1]  # the same --version line
+    wrapped_key = function_key(small_function())
+    assert wrapped_key != key
     compile_function(small_function())
-    assert compiled.EVENTS[-1][2] == "loaded"
-    assert log.read_text().split("\n")[:-1] == ["--version"]
+    assert compiled.EVENTS[-1][1:3] == (wrapped_key, "compiled")
+    calls = log.read_text().split("\n")[:-1]
+    assert calls[0] == "--version" and len(calls) == 2 and "-O3" in calls[1]  # then the one compilation
+    for extra in own_cache.iterdir():
+        if wrapped_key in extra.name:
+            extra.unlink()  # the rest of the test counts the libraries of the real compiler
 
     # no compiler at all: the cache is not consulted (the key needs the compiler's identity), so even
     # with the library on disk the function runs on the virtual machine, with a warning
@@ -353,7 +360,7 @@ def test_failing_compiler_falls_back_and_leaves_no_library(monkeypatch, tmp_path
         exit 1
         """)
     monkeypatch.setenv("CC", str(failing))
-    assert compiled.compiler() == (str(failing), "failing-cc 1.0")
+    assert compiled.compiler() == ([str(failing)], f"{failing}: failing-cc 1.0")
     f = small_function()
     start = len(compiled.EVENTS)
     with pytest.warns(RuntimeWarning, match=r"compiling small failed \(failing-cc: error: cannot compile\)"):
@@ -426,3 +433,67 @@ def test_fk_jacobian_into_preallocated_arrays_is_the_same(tmp_path, monkeypatch)
         engine.fk_jacobian(q, out=(np.empty((1537, 4, 4)), np.empty((1537, 6, 5))))
     with pytest.raises(ValueError, match="out"):
         engine.fk_jacobian(q[:10], out=(np.empty((20, 4, 4))[::2], np.empty((10, 6, robot.n))))
+
+
+@needs_compiler
+def test_corrupt_cached_library_is_rebuilt(own_cache):
+    """A truncated library at the key's path (a crash, a copied cache) is removed and compiled again, not
+    loaded into every later run's failure."""
+    f = small_function()
+    key = function_key(f)
+    own_cache.mkdir(parents=True, exist_ok=True)
+    (own_cache / f"small_{key}.so").write_bytes(b"")  # zero bytes: dlopen refuses it
+    g = compile_function(f)
+    assert compiled.EVENTS[-1][1:3] == (key, "compiled") and g.class_name() == "External"
+    assert (own_cache / f"small_{key}.so").stat().st_size > 0
+
+
+@needs_compiler
+def test_one_engine_called_from_two_threads(tmp_path, monkeypatch):
+    """Calls on one instance run one at a time (a lock): two threads get the numpy engine's values (1e-9 mm)."""
+    import threading
+
+    monkeypatch.setenv("INVCAL_CACHE_DIR", str(tmp_path))
+    robot = puma560()
+    engine = CompiledKinematics(robot, chunk=100)
+    qs = [np.random.default_rng(k).uniform(robot.lower, robot.upper, (1000 + 37 * k, robot.n)) for k in range(2)]
+    results, errors = {}, []
+
+    def work(k):
+        try:
+            for _ in range(20):
+                results[k] = engine.fk_jacobian(qs[k])
+        except Exception as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for k in range(2):
+        T, J = robot.fk_jacobian(qs[k])
+        assert np.abs(results[k][0][..., :3, 3] - T[..., :3, 3]).max() < 1e-9
+        assert np.abs(results[k][1] - J).max() < 1e-9
+
+
+@needs_compiler
+def test_forked_child_makes_its_own_thread_pool(tmp_path, monkeypatch):
+    """After the parent used its thread pool, a forked child's call completes (its pool is made afresh) and
+    gives the parent's values; the child is killed after 60 s if it hangs."""
+    monkeypatch.setenv("INVCAL_CACHE_DIR", str(tmp_path))
+    robot = puma560()
+    engine = CompiledKinematics(robot, chunk=100)
+    q = np.random.default_rng(9).uniform(robot.lower, robot.upper, (1000, robot.n))
+    T, _ = engine.fk_jacobian(q)  # 10 chunks, two threads: the pool exists now
+    assert engine._batched._pool is not None
+    pid = os.fork()
+    if pid == 0:  # the child
+        import signal
+
+        signal.alarm(60)
+        ok = np.array_equal(engine.fk_jacobian(q)[0], T)
+        os._exit(0 if ok else 1)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0

@@ -180,7 +180,7 @@ def test_benchmark_script_writes_its_table(tmp_path):
     assert done.returncode == 0, done.stderr
     frame = pd.read_csv(out)
     assert list(frame.columns[:5]) == ["task", "method", "points", "us_per_point", "max_residual_mm"]
-    assert set(frame.method) == {"invcal_batched", "invcal_compiled", "invcal_compiled_alloc", "pinocchio_loop",
+    assert set(frame.method) == {"invcal_batched", "invcal_compiled", "invcal_compiled_out", "pinocchio_loop",
                                  "invcal_stable_state", "invcal_modal",
                                  "cvxpy_clarabel_loop"}
     # the engines agree with their references (values, not times)

@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from functools import lru_cache
@@ -56,23 +59,31 @@ def cache_dir() -> Path:
     """The cache folder: ``$INVCAL_CACHE_DIR``, else ``$XDG_CACHE_HOME/invcal/casadi``, else ``~/.cache/invcal/casadi``."""
     if os.environ.get(CACHE):
         return Path(os.environ[CACHE])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    home = os.path.expanduser("~")
+    if not os.environ.get("XDG_CACHE_HOME") and home == "~":  # no HOME, no passwd entry: not ./~/.cache
+        return Path(tempfile.gettempdir()) / f"invcal-{os.getuid()}" / "casadi"
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(home, ".cache")
     return Path(base) / "invcal" / "casadi"
 
 
 @lru_cache(maxsize=4)
 def _compiler(cc: str):
-    """``(path, identity)`` of the C compiler ``cc``, or ``None`` when it is missing or does not run."""
-    path = shutil.which(cc)
+    """``(command, identity)`` of the C compiler ``cc`` (a command line: ``"ccache gcc"``, ``"gcc -std=c99"``),
+    or ``None`` when it is missing or does not run. The identity is the command and the first line of its
+    ``--version``."""
+    words = shlex.split(cc)
+    path = shutil.which(words[0]) if words else None
     if path is None:
         return None
+    command = [path, *words[1:]]
     try:
-        version = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
+        version = subprocess.run([*command, "--version"], capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
         return None
     if version.returncode != 0:
         return None
-    return path, version.stdout.splitlines()[0] if version.stdout else path
+    first = version.stdout.splitlines()[0] if version.stdout else ""
+    return command, f"{' '.join(words)}: {first}"
 
 
 def compiler():
@@ -84,7 +95,8 @@ def function_key(function: ca.Function) -> str:
     """The cache key of ``function``: SHA-256 of its serialisation, the CasADi version, the compiler and flags."""
     cc = compiler()
     h = hashlib.sha256()
-    for part in (function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform):
+    for part in (function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform,
+                 platform.machine()):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:32]
@@ -120,29 +132,39 @@ def compile_function(function: ca.Function) -> ca.Function:
     folder = cache_dir()
     library = folder / f"{name}_{key}.so"
     t0 = time.perf_counter()
-    if not library.exists():
+    if library.exists():
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as build:
-                source = Path(build) / f"{name}.c"
-                generator = ca.CodeGenerator(source.name, {"with_header": False})
-                generator.add(function)
-                generator.generate(build + os.sep)  # writes <build>/<name>.c
-                built = Path(build) / f"{name}.so"
-                run = subprocess.run([cc[0], *FLAGS, "-o", str(built), str(source)], capture_output=True,
-                                     text=True, timeout=600)
-                if run.returncode != 0:
-                    raise RuntimeError(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
-                os.replace(built, library)  # atomic: a partial library never has the final name
-        except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-            warnings.warn(f"invcal: compiling {name} failed ({exc}); it runs on CasADi's virtual machine",
-                          RuntimeWarning, stacklevel=2)
-            return _fallback(function, f"compile failed: {exc}")
-        action = "compiled"
-    else:
-        action = "loaded"
-    compiled = ca.external(name, str(library))
-    EVENTS.append((name, key, action, time.perf_counter() - t0))
+            compiled = ca.external(name, str(library))
+        except RuntimeError:  # truncated, foreign or corrupt: removed, and compiled again below
+            library.unlink(missing_ok=True)
+        else:
+            EVENTS.append((name, key, "loaded", time.perf_counter() - t0))
+            return compiled
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as build:
+            source = Path(build) / f"{name}.c"
+            generator = ca.CodeGenerator(source.name, {"with_header": False})
+            generator.add(function)
+            generator.generate(build + os.sep)  # writes <build>/<name>.c
+            built = Path(build) / f"{name}.so"
+            run = subprocess.run([*cc[0], *FLAGS, "-o", str(built), str(source)], capture_output=True,
+                                 text=True, timeout=600)
+            if run.returncode != 0:
+                raise RuntimeError(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
+            os.replace(built, library)  # atomic: a partial library never has the final name
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        warnings.warn(f"invcal: compiling {name} failed ({exc}); it runs on CasADi's virtual machine",
+                      RuntimeWarning, stacklevel=2)
+        return _fallback(function, f"compile failed: {exc}")
+    try:
+        compiled = ca.external(name, str(library))
+    except RuntimeError as exc:
+        library.unlink(missing_ok=True)
+        warnings.warn(f"invcal: loading the compiled {name} failed ({exc}); it runs on CasADi's virtual machine",
+                      RuntimeWarning, stacklevel=2)
+        return _fallback(function, f"load failed: {exc}")
+    EVENTS.append((name, key, "compiled", time.perf_counter() - t0))
     return compiled
 
 
@@ -180,6 +202,8 @@ class BatchedFunction:
         self._pad_out = [np.zeros((self.chunk, s)) for s in self.sizes_out]
         self._buffers = [self.mapped.buffer() for _ in range(self.threads)]
         self._pool = None  # a thread pool for the other threads, made at the first call that uses it
+        self._pool_pid = None  # the process that made it: a forked child makes its own
+        self._lock = threading.Lock()  # one call at a time: the buffers and the padding are the instance's
 
     def _run(self, worker, arrays, outs, starts):
         buffer, evaluate = self._buffers[worker]
@@ -196,8 +220,14 @@ class BatchedFunction:
 
         ``out``: preallocated C-contiguous float64 arrays, one per output, each of ``N * size_out(i)``
         elements (any shape), written in place and returned: a caller evaluating batch after batch saves
-        the allocation and the first touch of fresh memory, which cost about as much as the compiled code.
+        the allocation and the first touch of fresh memory.
+
+        Thread-safe: calls on one instance run one at a time (its buffers and padding are shared).
         """
+        with self._lock:
+            return self._call(inputs, out)
+
+    def _call(self, inputs, out):
         if len(inputs) != len(self.sizes_in):
             raise ValueError(f"{self.one.name()} takes {len(self.sizes_in)} inputs, got {len(inputs)}")
         arrays = [np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, s)) for x, s in zip(inputs, self.sizes_in)]
@@ -218,10 +248,11 @@ class BatchedFunction:
         c = self.chunk
         whole = list(range(0, N - N % c, c))
         if self.threads > 1 and len(whole) > 1:
-            if self._pool is None:
+            if self._pool is None or self._pool_pid != os.getpid():  # a forked child has no pool threads
                 from concurrent.futures import ThreadPoolExecutor
 
                 self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="invcal-compiled")
+                self._pool_pid = os.getpid()
             parts = [whole[k::self.threads] for k in range(self.threads)]
             futures = [self._pool.submit(self._run, k, arrays, outs, part) for k, part in enumerate(parts[1:], 1)]
             try:
