@@ -1,11 +1,10 @@
 """The batched inverse (``robot.fk(q) = T``) through compiled C, with the numpy solver as its fallback.
 
 Each point takes ``steps`` Newton steps ``q <- q + J(q)⁻¹ e(q)`` from its
-``q0``, ``e = pose_error(T, fk(q))`` (:func:`invcal.model.symbolic.pose_error`,
-mm and rad) and ``J`` the geometric Jacobian
-(:func:`invcal.model.symbolic.geometric_jacobian`). ``J`` is ``-∂e/∂q`` up
-to the rotation vector's Jacobian, which tends to the identity as ``e``
-tends to 0, so the iteration converges quadratically near the solution.
+``q0``, the real-time path's (:func:`invcal.compensate.realtime._newton_solve`:
+``e = pose_error(T, fk(q))`` in mm and rad, ``J`` the geometric Jacobian,
+``-∂e/∂q`` up to the rotation vector's Jacobian, which tends to the identity
+as ``e`` tends to 0, so the iteration converges quadratically near the solution).
 The compiled expression (:class:`invcal.model.compiled.BatchedFunction`)
 also returns the final errors; a point whose error is above the tolerances
 (far from its start, near a singularity) is solved again by
@@ -19,31 +18,22 @@ import casadi as ca
 import numpy as np
 
 from ..model.compiled import BatchedFunction
-from ..model.symbolic import geometric_jacobian, pose_error
+from .realtime import _newton_solve
 from .solvers import solve_pose
 
 #: Newton steps compiled: from a nominal start 1 mm / 1 mrad off, 4 steps reach rounding.
 STEPS = 4
 
 
-def newton_inverse_function(robot, steps=STEPS, name="newton_inverse") -> ca.Function:
-    """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), position error (mm), rotation error (rad))``."""
+def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse") -> ca.Function:
+    """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), converged)``: the real-time path's Newton steps
+    (:func:`invcal.compensate.realtime._newton_solve`), ``converged`` 1 within ``tol_mm`` and ``tol_rad``."""
     if robot.n != 6:
         raise ValueError(f"the compiled Newton inverse needs 6 joints, the robot has {robot.n}")
     Tv = ca.SX.sym("T", 16)
-    T = ca.reshape(Tv, 4, 4).T  # row-major input
     q0 = ca.SX.sym("q0", robot.n)
-    qs = ca.SX.sym("q", robot.n)
-    J, end = geometric_jacobian(qs, robot)
-    e = pose_error(T, end)
-    step = ca.Function("step", [qs, Tv], [qs + ca.solve(J, e)])
-    err = ca.Function("err", [qs, Tv], [e])
-    q = q0
-    for _ in range(int(steps)):
-        q = step(q, Tv)
-    ef = err(q, Tv)
-    return ca.Function(name, [Tv, q0], [q, ca.norm_2(ef[:3]), ca.norm_2(ef[3:])], ["T", "q0"],
-                       ["q", "position_error_mm", "rotation_error_rad"])
+    q, converged = _newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
+    return ca.Function(name, [Tv, q0], [q, converged], ["T", "q0"], ["q", "converged"])
 
 
 class CompiledInverse:
@@ -68,7 +58,7 @@ class CompiledInverse:
     def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=1000):
         self.robot = robot
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
-        self._batched = BatchedFunction(newton_inverse_function(robot, steps), chunk)
+        self._batched = BatchedFunction(newton_inverse_function(robot, steps, self.tol_mm, self.tol_rad), chunk)
         self.compiled = self._batched.compiled
 
     def solve(self, T, q0):
@@ -92,8 +82,8 @@ class CompiledInverse:
         T = np.ascontiguousarray(T, dtype=float)
         q0 = np.ascontiguousarray(q0, dtype=float)
         N = T.shape[0]
-        q, pos, rot = self._batched(T.reshape(N, 16), q0)
-        fast = (pos[:, 0] < self.tol_mm) & (rot[:, 0] < self.tol_rad) & np.all(np.isfinite(q), axis=1)
+        q, ok = self._batched(T.reshape(N, 16), q0)
+        fast = (ok[:, 0] == 1.0) & np.all(np.isfinite(q), axis=1)
         converged = fast.copy()
         if not np.all(fast):
             slow = np.flatnonzero(~fast)

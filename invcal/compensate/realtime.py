@@ -62,7 +62,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import symbolic
-from ..model.compiled import compile_function
+from ..model.compiled import compile_function, is_compiled
 from .base import correction_limits, joint_metric
 from .hopfield import RELATIVE_PIVOT, Hopfield, structurally_singular
 from .hybrid import Hybrid
@@ -388,7 +388,7 @@ class RealtimeCompensator:
         #: the expression as compiled C (:func:`invcal.model.compiled.compile_function`; the expression
         #: itself, on CasADi's virtual machine, with compilation off or no compiler)
         self.function = compile_function(self.expression)
-        self.compiled = self.function.class_name() == "External"
+        self.compiled = is_compiled(self.function)
         self._T, self._q0, self._M = np.zeros(16), np.zeros(self.n), np.eye(4).ravel()
         self._T4, self._M4 = self._T.reshape(4, 4), self._M.reshape(4, 4)  # views: row-major copies in place
         self._q, self._ok = np.zeros(self.n), np.zeros(1)

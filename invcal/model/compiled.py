@@ -102,6 +102,11 @@ def function_key(function: ca.Function) -> str:
     return h.hexdigest()[:32]
 
 
+def is_compiled(function: ca.Function) -> bool:
+    """Whether ``function`` is a loaded library (what :func:`compile_function` returns when it compiles)."""
+    return function.class_name() == "External"
+
+
 def _fallback(function, reason):
     EVENTS.append((function.name(), reason, "fallback", 0.0))
     return function
@@ -195,7 +200,7 @@ class BatchedFunction:
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
         self.mapped = compile_function(function.map(self.chunk, "serial"))
-        self.compiled = self.mapped.class_name() == "External"
+        self.compiled = is_compiled(self.mapped)
         self.sizes_in = [function.nnz_in(i) for i in range(function.n_in())]
         self.sizes_out = [function.nnz_out(i) for i in range(function.n_out())]
         self._pad_in = [np.zeros((self.chunk, s)) for s in self.sizes_in]
