@@ -49,6 +49,7 @@ parameters), the ``relaxation_gap*`` ones per unit of design weight.
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +65,10 @@ from ..identify.design import (
 from ..identify.identifiability import select_free
 from ..identify.identification import PoseWeights, identify
 from ..measure.area import CalibrationArea
+from ..measure.measurements import joint_column_names
 from ..measure.robot_draws import drawn_config
 from ..measure.simulation import SimulatedRobot, SimulationConfig, tracker_setup
+from ..model.pose import position_error_mm
 from ..model.puma560 import puma560
 from .common import parallel_map, write_record, write_rows
 from .stats import paired, t_interval
@@ -88,12 +91,18 @@ REFERENCE_RANDOM = 100
 REFLECTOR_ROUNDING_MM = 10.0
 
 
+@lru_cache(maxsize=1)
 def region_box():
-    """``(lower, upper)`` ``(6,)`` rad: the joint box spanned by the paper's 288 grid poses, and the grid's joints."""
+    """``(lower, upper)`` ``(6,)`` rad: the joint box spanned by the paper's 288 grid poses, and the grid's joints.
+
+    Cached (the grid's inverse kinematics run once per process); the arrays are read-only."""
     area = CalibrationArea()
     q, valid = area.commanded_joints(area.poses_from_offsets(area.grid_offsets()))
     q = q[valid]
-    return q.min(axis=0), q.max(axis=0), q
+    out = q.min(axis=0), q.max(axis=0), q
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def _setup(seed):
@@ -217,7 +226,7 @@ def run_identification(instrument, seed, robot, design, K, planned, levels, free
     model = puma560().with_hayati()
     weights = PoseWeights(BALANCE_MM_PER_RAD) if instrument == "cmm" else PoseWeights()
     res = identify(model, sim.measurements(q, rng), weights, frames=True)
-    err = np.linalg.norm(res.robot.fk(held_out)[:, :3, 3] - sim.measured_frame(held_out)[:, :3, 3], axis=1)
+    err = position_error_mm(sim.measured_frame(held_out), res.robot.fk(held_out))
     ok = bool(res.success)
     return {"instrument": instrument, "design": design, "poses": K, "seed": seed, "robot": robot,
             "success": ok, "status": res.status,
@@ -269,7 +278,7 @@ def compute(out, seed=1996, quick=False, workers=None):
 
 def _pose_row(instrument, design, K, robot, index, q):
     return {"instrument": instrument, "design": design, "poses": K, "robot": robot, "index": index,
-            **{f"q{j + 1}_rad": float(v) for j, v in enumerate(q)}}
+            **dict(zip(joint_column_names(("rad",) * len(q)), map(float, q)))}
 
 
 def summarise(rows):
