@@ -1,7 +1,7 @@
 """The batched inverse (``robot.fk(q) = T``) through compiled C, with the numpy solver as its fallback.
 
 Each point takes ``steps`` Newton steps ``q <- q + J(q)⁻¹ e(q)`` from its
-``q0``, the real-time path's (:func:`invcal.compensate.realtime._newton_solve`:
+``q0``, the real-time path's (:func:`invcal.compensate.realtime.newton_solve`:
 ``e = pose_error(T, fk(q))`` in mm and rad, ``J`` the geometric Jacobian,
 ``-∂e/∂q`` up to the rotation vector's Jacobian, which tends to the identity
 as ``e`` tends to 0, so the iteration converges quadratically near the solution).
@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..model.compiled import BatchedFunction
-from .realtime import _newton_solve
+from .realtime import newton_solve
 from .solvers import solve_pose
 
 #: Newton steps compiled: from a nominal start 1 mm / 1 mrad off, 4 steps reach rounding.
@@ -27,12 +27,12 @@ STEPS = 4
 
 def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse") -> ca.Function:
     """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), converged)``: the real-time path's Newton steps
-    (:func:`invcal.compensate.realtime._newton_solve`), ``converged`` 1 within ``tol_mm`` and ``tol_rad``."""
+    (:func:`invcal.compensate.realtime.newton_solve`), ``converged`` 1 within ``tol_mm`` and ``tol_rad``."""
     if robot.n != 6:
         raise ValueError(f"the compiled Newton inverse needs 6 joints, the robot has {robot.n}")
     Tv = ca.SX.sym("T", 16)
     q0 = ca.SX.sym("q0", robot.n)
-    q, converged = _newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
+    q, converged = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
     return ca.Function(name, [Tv, q0], [q, converged], ["T", "q0"], ["q", "converged"])
 
 

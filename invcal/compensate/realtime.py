@@ -131,7 +131,7 @@ def _least_norm(A, b, metric=None):
     return inv * (AN.T @ ca.solve(AN @ AN.T, b))
 
 
-def _newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None):
+def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None):
     """``steps`` Newton steps on ``pose_error(z, robot.fk(q)) = 0`` from ``q0``; (q, converged).
 
     More than six joints: the least-norm steps in the joint metric ``metric`` (the diagonal of ``N``).
@@ -171,7 +171,7 @@ def _optimisation(comp, T, q0, M, measured, steps):
         # never accepts)
         return ca.SX.zeros(comp.model.n, 1), ca.SX(0)
     z = _measurement_target(comp.model, T, q0, M) if measured else T
-    q, ok = _newton_solve(comp.model, z, q0, steps, comp.tol_mm, comp.tol_rad, joint_metric(comp.model))
+    q, ok = newton_solve(comp.model, z, q0, steps, comp.tol_mm, comp.tol_rad, joint_metric(comp.model))
     return q - q0, ok
 
 
