@@ -48,6 +48,15 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
 ``reproduce``
     Wall time of ``invcal reproduce`` (``--quick`` with this script's
     ``--quick``) in a fresh process.
+``identification_scale``
+    ``invcal identify puma560`` with its default options on ``invcal simulate
+    --points random:N`` data (N = 120, 1,000, 5,000, 20,000, 100,000; ``--quick``
+    to 5,000), each in a fresh process: wall time and peak resident memory of
+    the command (``os.wait4``), its status and IPOPT iterations, for the
+    batched engine and for IPOPT as it was (the graph engine, IPOPT's default
+    watchdog; up to 20,000 poses), with the largest difference of their
+    identified errors. ``us_per_point``: the command's wall time per pose;
+    ``max_residual_mm``: its largest position residual.
 ``tracker_convergence``
     Small-workspace laser-tracker identification (every joint within
     ±17.5° of a centre pose, 150 positions, 7 µm noise, the reflector 0.36 mm
@@ -501,11 +510,10 @@ def task_reproduce(ctx):
 def task_tracker_convergence(ctx):
     """Small-workspace tracker identification: the old default (exact Hessian, no prior) against ``invcal
     identify``'s defaults (Gauss-Newton, the default prior, empirical-Bayes noise), per arm of ``TRACKER_ARMS``."""
-    from invcal.measure.tracker_cases import TRACKER_ARMS, small_workspace_tracker
-
     from invcal.cli import build_parser
     from invcal.cli.identify import identify_options
     from invcal.identify.identification import PoseWeights, identify
+    from invcal.measure.tracker_cases import TRACKER_ARMS, small_workspace_tracker
 
     # the CLI's own defaults, parsed from a command line without options (nothing is read or run)
     cli = build_parser().parse_args(["identify", "robot.toml", "tracker.csv", "--out", "identified"])
@@ -549,6 +557,95 @@ def task_tracker_convergence(ctx):
     return rows
 
 
+#: Poses of the ``identification_scale`` task, and the largest the graph engine (IPOPT as it was) runs at.
+SCALE_POSES = {"full": (120, 1000, 5000, 20000, 100000), "quick": (120, 1000, 5000)}
+SCALE_GRAPH_MAX = 20000
+#: ``invcal identify`` as it was before the batched engine: the graph engine, IPOPT's default watchdog.
+_GRAPH_TODAY = """
+import sys
+import invcal.identify.identification as ident
+ident.IPOPT_OPTIONS.pop("ipopt.watchdog_shortened_iter_trigger")
+plain = ident.identify
+ident.identify = lambda *args, **kwargs: plain(*args, **{**kwargs, "engine": "graph"})
+from invcal.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _run_measured(cmd):
+    """Run ``cmd``; ``(returncode, wall s, peak resident memory MB, stdout, stderr)`` of that process alone."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)
+        seconds = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return proc.returncode, seconds, usage.ru_maxrss / 1024.0, out.read(), err.read()
+
+
+def _identified_errors(folder):
+    """``{(link, parameter, unit): error}`` of the identified errors in ``folder/parameters.csv``."""
+    import pandas as pd
+
+    frame = pd.read_csv(Path(folder) / "parameters.csv")
+    return {(str(k), str(p), str(u)): float(v) for k, p, u, v in zip(frame["link"], frame["parameter"],
+                                                                     frame["unit"], frame["error"])}
+
+
+def task_identification_scale(ctx):
+    """``invcal identify puma560`` (default options) on ``invcal simulate --points random:N`` data: wall time and
+    peak memory of the command, the batched engine against the graph engine with IPOPT as it was."""
+    import json as _json
+
+    rows = []
+    sizes = SCALE_POSES["quick" if ctx.quick else "full"]
+    with tempfile.TemporaryDirectory() as work:
+        for N in sizes:
+            data = Path(work) / f"random{N}.csv"
+            done = subprocess.run([sys.executable, "-m", "invcal", "simulate", "--points", f"random:{N}", "--seed",
+                                   "3", "--out", str(data)], capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"invcal simulate failed:\n{done.stderr[-2000:]}")
+            results = {}
+            for engine in ("batched", "graph_today"):
+                if engine == "graph_today" and N > SCALE_GRAPH_MAX:
+                    rows.append(row("identification_scale", f"graph_today_{N}", N, np.nan, np.nan,
+                                    note=f"not run: above {SCALE_GRAPH_MAX} poses (its time and memory grow "
+                                         "per pose, see the rows below this size)"))
+                    continue
+                out = Path(work) / f"{engine}{N}"
+                args = ["identify", "puma560", str(data), "--out", str(out)]
+                cmd = ([sys.executable, "-m", "invcal"] if engine == "batched" else
+                       [sys.executable, "-c", _GRAPH_TODAY]) + args
+                code, seconds, peak_mb, _, err = _run_measured(cmd)
+                summary = _json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+                ok = code == 0 and summary.get("success") is True
+                results[engine] = _identified_errors(out) if ok else None
+                note = (f"{seconds:.2f} s wall, peak {peak_mb:.0f} MB; {summary.get('status', err.strip()[-200:])}, "
+                        f"{summary.get('iterations', '?')} IPOPT iterations, solve {summary.get('seconds', np.nan):.2f} s; "
+                        f"exit {code}")
+                extra = {"iterations": summary.get("iterations", ""), "note": note}
+                if engine == "batched":
+                    limit = {20000: 5.0, 100000: 20.0}.get(N)
+                    extra["target"] = "success" + (f", <= {limit:g} s" if limit else "") + ", <= 2 GB"
+                    extra["target_met"] = bool(ok and peak_mb <= 2048 and (limit is None or seconds <= limit))
+                rows.append(row("identification_scale", f"{engine}_{N}", N, 1e6 * seconds / N,
+                                summary.get("position_max_mm", np.nan), **extra))
+            if results.get("batched") and results.get("graph_today"):
+                a, b = results["batched"], results["graph_today"]
+                mm = max(abs(a[k] - b[k]) for k in a if k[2] == "mm")
+                rad = max(abs(a[k] - b[k]) for k in a if k[2] == "rad")
+                rows[-1]["note"] += f"; identified errors differ from the batched engine's by {mm:.2g} mm, {rad:.2g} rad"
+                rows[-2]["note"] += f"; vs graph: {mm:.2g} mm, {rad:.2g} rad"
+                rows[-2]["target_met"] = bool(rows[-2]["target_met"] and mm <= 1e-6 and rad <= 1e-9)
+                rows[-2]["target"] += ", same errors as graph to 1e-6 mm / 1e-9 rad"
+            rows[-1 if N > SCALE_GRAPH_MAX else -2:] = relate(rows[-1 if N > SCALE_GRAPH_MAX else -2:],
+                                                             f"batched_{N}")
+    return rows
+
+
 def task_compile(ctx):
     """What the run compiled or loaded (:data:`invcal.model.compiled.EVENTS`): compile time, never per point.
 
@@ -573,7 +670,8 @@ def task_compile(ctx):
 
 TASKS = {"fk_jacobian": task_fk_jacobian, "rotations": task_rotations, "inverse": task_inverse, "hopfield": task_hopfield,
          "pisigma": task_pisigma, "identification": task_identification, "single_point": task_single_point,
-         "reproduce": task_reproduce, "tracker_convergence": task_tracker_convergence, "compile": task_compile}
+         "reproduce": task_reproduce, "tracker_convergence": task_tracker_convergence,
+         "identification_scale": task_identification_scale, "compile": task_compile}
 
 
 # --------------------------------------------------------------------------- output

@@ -75,6 +75,23 @@ def _cell(v):
     return v
 
 
+def columns_to_csv(columns) -> str:
+    """CSV text of ``{name: values}`` columns of equal length, the same bytes as :func:`rows_to_csv` of the rows.
+
+    For long tables: one formatting pass per column instead of one dict per row.
+    """
+    names = list(columns)
+    cells = [[_cell(v) for v in (np.asarray(col).tolist() if isinstance(col, np.ndarray) else col)]
+             for col in columns.values()]
+    if len({len(c) for c in cells}) > 1:
+        raise ValueError(f"columns of different lengths: {[len(c) for c in cells]}")
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(names)
+    writer.writerows(zip(*cells))
+    return out.getvalue()
+
+
 def rows_to_csv(rows) -> str:
     """CSV text of dict rows (floats at full precision, so equal numbers give equal bytes)."""
     out = io.StringIO()

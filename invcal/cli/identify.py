@@ -32,12 +32,12 @@ FILES = ("identified.toml", "parameters.csv", "residuals.csv", "summary.json", "
 
 
 def _cmd_identify(args) -> int:
-    from ..fileio import atomic_write_text, rows_to_csv
+    from ..fileio import atomic_write_text, columns_to_csv, rows_to_csv
     from ..identify.identification import PoseWeights, identify
     from ..identify.report import (
         parameter_rows,
         report_markdown,
-        residual_rows,
+        residual_columns,
         summary_json,
         summary_numbers,
     )
@@ -100,7 +100,7 @@ def _cmd_identify(args) -> int:
     texts = {
         "identified.toml": robot_to_toml(identified),
         "parameters.csv": rows_to_csv(parameter_rows(result, result.free)),
-        "residuals.csv": rows_to_csv(residual_rows(result, meas.point_id)),
+        "residuals.csv": columns_to_csv(residual_columns(result, meas.point_id)),
     }
     for name, text in texts.items():
         atomic_write_text(out / name, text)

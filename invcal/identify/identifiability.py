@@ -110,6 +110,47 @@ def measured_stack(robot, q, weights_diag, frames=False, marker=None, free=None)
     return A[rows] if free is None else A[rows][:, np.asarray(free, bool)]
 
 
+#: Configurations per block of :func:`measured_factor` (bounds its temporaries to one block's Jacobian).
+FACTOR_CHUNK = 5_000
+
+
+def measured_factor(robot, q, weights_diag, frames=False, marker=None, free=None, row_weights=None) -> np.ndarray:
+    """``(r, p)`` upper-triangular ``R`` with ``Rᵀ R = Aᵀ A``, ``A`` the :func:`measured_stack`.
+
+    ``A = Q R`` (QR), so ``R`` has ``A``'s singular values, right singular
+    vectors, column norms and column inner products: every number
+    :func:`analyse` computes comes out the same on ``R`` as on ``A``, from
+    ``p`` rows instead of ``m M``. Built block by block (:data:`FACTOR_CHUNK`
+    configurations: the QR of ``[R; A_block]``), so ``A`` is never stored whole;
+    QR, not ``Aᵀ A``, so the singular values keep their relative accuracy down
+    to :data:`RANK_TOL` (``Aᵀ A``'s would square the condition number).
+
+    Parameters
+    ----------
+    robot, q, weights_diag, frames, marker, free
+        As :func:`measured_stack`.
+    row_weights : array_like, shape (M,), optional
+        A weight per configuration (its rows of ``A`` scaled by the square root).
+
+    Returns
+    -------
+    ndarray, shape (min(m M, p), p)
+    """
+    q = np.asarray(q, float)
+    m = int(np.sum(np.asarray(weights_diag, float) > 0))
+    R = None
+    for start in range(0, q.shape[0], FACTOR_CHUNK):
+        part = slice(start, min(q.shape[0], start + FACTOR_CHUNK))
+        A = measured_stack(robot, q[part], weights_diag, frames, None if marker is None else np.asarray(marker)[part],
+                           free)
+        if row_weights is not None:
+            A = A * np.repeat(np.sqrt(np.asarray(row_weights, float)[part]), m)[:, None]
+        R = np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r")
+    if R is None:
+        R = np.zeros((0, len(robot.error_names(frames)) if free is None else int(np.sum(free))))
+    return R
+
+
 @dataclass(frozen=True)
 class Identifiability:
     """SVD and observability summary of a set of parameters.
@@ -283,13 +324,12 @@ def identifiability(robot, q, weights_diag, free=None, frames=False, marker=None
     marker : array_like of int, shape (M,), optional
         The marker each row measures (a chain with markers).
     """
-    A = weighted_stack(robot, q, weights_diag, frames, marker)
     names = robot.error_names(frames)
     if free is not None:
         free = np.asarray(free, dtype=bool)
-        A = A[:, free]
         names = [n for n, f in zip(names, free) if f]
-    return analyse(A, names, np.asarray(q).shape[0])
+    # the factor has the stack's Aᵀ A (the unmeasured rows are zero in the stack), so the same analysis
+    return analyse(measured_factor(robot, q, weights_diag, frames, marker, free), names, np.asarray(q).shape[0])
 
 
 @dataclass(frozen=True)
@@ -463,7 +503,7 @@ def select_free(robot, q, weights_diag, frames=False, allowed=None, marker=None)
     unexcited_held = [n for n, f0, f in zip(names, free_all, free) if f0 and not f]
     dropped = [n for n, a, f in zip(names, allowed, free) if a and not f]
 
-    A = weighted_stack(robot, q, weights_diag, frames, marker)
+    A = measured_factor(robot, q, weights_diag, frames, marker)  # the same Aᵀ A as the stack, p rows
     norms = np.linalg.norm(A, axis=0)
     scaled = norms * parameter_scales(robot, frames)
     moves = scaled > EFFECT_TOL * (scaled.max() if scaled.size else 0.0)

@@ -70,11 +70,20 @@ from .identifiability import (
     RANK_TOL,
     analyse,
     identifiability,
+    measured_factor,
     measured_stack,
     parameter_scales,
     select_free,
     structural_free,
     weighted_stack,
+)
+from .least_squares import (
+    LOSSES,
+    BatchedObjective,
+    HessianCallback,
+    ObjectiveCallback,
+    loss_function,
+    robust_along,
 )
 
 #: Warn when the free set's condition number (column-scaled Jacobian at the identified model) exceeds this.
@@ -257,26 +266,23 @@ def residuals_of(robot, meas, position_only=None) -> np.ndarray:
     return e
 
 
-#: The Gauss-Newton Hessian of a robust row keeps at least this fraction of ``ρ'`` as curvature along the
-#: row's residual: the loss's own negative curvature (Cauchy) is added only down to ``(1 - this) ρ' JᵀJ`` there.
-ROBUST_CURVATURE_KEEP = 0.5
-#: Robust losses of a row's squared weighted residual ``s`` (mm²), scale ``c`` (mm): ``ρ(s)`` is ``s`` (l2),
-#: ``s`` up to ``c²`` and ``2 c √s - c²`` beyond (huber), ``c² log(1 + s / c²)`` (cauchy).
-LOSSES = ("l2", "huber", "cauchy")
 #: Second derivatives: ``"gauss-newton"`` (``Σ ρ'(s) Jᵀ J``, positive semidefinite) or ``"exact"`` (CasADi's).
 HESSIANS = ("gauss-newton", "exact")
+#: How the objective reaches IPOPT: ``"batched"`` (:mod:`invcal.identify.least_squares`: the residuals and
+#: their Jacobian from the batched kinematics behind a CasADi callback; Gauss-Newton Hessian, no joint
+#: regressors), ``"graph"`` (one CasADi expression mapped over the rows; exact or Gauss-Newton Hessian, joint
+#: regressors), or ``"auto"``: batched wherever it applies.
+ENGINES = ("auto", "batched", "graph")
 
 
-def _rho(s, loss, scale_mm):
-    """Symbolic robust loss ``ρ(s)`` (:data:`LOSSES`) of a squared residual ``s`` (mm²)."""
-    if loss == "l2":
-        return s
-    c2 = float(scale_mm) ** 2
-    if loss == "huber":
-        return ca.if_else(s <= c2, s, 2.0 * np.sqrt(c2) * ca.sqrt(ca.fmax(s, c2)) - c2)
-    if loss == "cauchy":
-        return c2 * ca.log1p(s / c2)
-    raise ValueError(f"unknown loss {loss!r} ({', '.join(LOSSES)})")
+def _prior_diagonal(free, prior_sd, noise_mm, M):
+    """``(p,)`` the prior's weights ``σ² / (M σ_j²)`` on the free errors with a finite prior SD, else 0."""
+    diag = np.zeros(free.size)
+    if prior_sd is not None:
+        sd = np.asarray(prior_sd, dtype=float)
+        prior = free & np.isfinite(sd) & (sd > 0)
+        diag[prior] = float(noise_mm) ** 2 / M / sd[prior] ** 2
+    return diag
 
 
 class _Problem:
@@ -296,6 +302,8 @@ class _Problem:
     units) are free too, the last ``k`` variables of ``x``, scaled by
     ``regressor_scale`` ``(k,)``; l2 loss and the exact Hessian only.
     """
+
+    engine = "graph"
 
     def __init__(self, model, q, T, w, free, frames=False, position_only=False, marker=None, prior_sd=None,
                  noise_mm=None, loss="l2", loss_scale_mm=None, hessian="exact", regressors=None,
@@ -326,10 +334,7 @@ class _Problem:
             r = ca.DM(np.sqrt(w[:3])) * (Ts[:3, 3] - point)
         else:
             r = ca.DM(np.sqrt(w)) * symbolic.pose_error(Ts, Tm)
-        ss = ca.SX.sym("s")
-        rho_expr = _rho(ss, loss, loss_scale_mm)
-        d_rho = ca.gradient(rho_expr, ss)
-        rho = ca.Function("rho", [ss], [rho_expr, d_rho, ca.gradient(d_rho, ss)])
+        rho = loss_function(loss, loss_scale_mm)
         sq = ca.dot(r, r)
         rho_s, rho_prime, rho_second = rho(sq)
         inputs = [qs, Ts, dks, sel] + ([Rs, ps] if k else [])
@@ -347,15 +352,9 @@ class _Problem:
             data += [ca.DM(np.hstack(list(np.asarray(regressors, dtype=float)))),
                      ca.DM(self.regressor_scale) * x[int(free.sum()):]]
         f = cost.map("costs", "serial", M, [2, 5] if k else [2], [0])(*data) / M
-        self.prior_weight = None
-        prior_diag = np.zeros(n_err)
-        if prior_sd is not None:
-            sd = np.asarray(prior_sd, dtype=float)
-            prior = free & np.isfinite(sd) & (sd > 0)
-            if prior.any():
-                prior_diag[prior] = float(noise_mm) ** 2 / M / sd[prior] ** 2
-                f = f + 0.5 * ca.dot(ca.DM(prior_diag), dk**2)
-                self.prior_weight = prior_diag
+        prior_diag = _prior_diagonal(free, prior_sd, noise_mm, M)
+        if prior_diag.any():
+            f = f + 0.5 * ca.dot(ca.DM(prior_diag), dk**2)
         self.x = x
         self.f = f
         self.fg = ca.Function("fg", [x], [f, ca.gradient(f, x)])
@@ -367,7 +366,7 @@ class _Problem:
             # <= s |J v|²) and its Hessian stays positive definite there: without the term a Cauchy loss crawls
             # to "acceptable level"; with all of it an outlier's row loses its curvature and the steps run away
             g = ca.mtimes(Jr.T, r)
-            along = ca.fmax(2.0 * rho_second, -(1.0 - ROBUST_CURVATURE_KEEP) * rho_prime / ca.fmax(sq, 1e-300))
+            along = robust_along(rho_prime, rho_second, sq)
             gn = ca.Function("gn_row", inputs, [rho_prime * ca.mtimes(Jr.T, Jr) + along * ca.mtimes(g, g.T)])
             H = gn.map("gn_rows", "serial", M, [2], [0])(*data) / M + ca.diag(ca.DM(prior_diag))
             Hx = ca.mtimes(ca.mtimes(ca.DM(select).T, H), ca.DM(select))
@@ -386,6 +385,47 @@ class _Problem:
     def regressor_values(self, x):
         """``(k,)`` the regressors' parameters ``p`` of scaled variables ``x`` (empty without regressors)."""
         return self.regressor_scale * np.asarray(x, dtype=float).ravel()[self.scale.size:]
+
+    def value_gradient(self, x):
+        """``(f, ∇f)`` at ``x`` as a float and a ``(k,)`` array."""
+        f, g = self.fg(x)
+        return float(f), np.asarray(g, dtype=float).ravel()
+
+
+class _BatchedProblem:
+    """The objective of :class:`_Problem` (l2 or robust loss, prior, Gauss-Newton Hessian), evaluated batched.
+
+    :class:`invcal.identify.least_squares.BatchedObjective` behind CasADi
+    callbacks: IPOPT sees ``k`` variables whatever the number of rows.
+    """
+
+    engine = "batched"
+
+    def __init__(self, model, q, T, w, free, frames=False, position_only=False, marker=None, prior_sd=None,
+                 noise_mm=None, loss="l2", loss_scale_mm=None):
+        self.free = free
+        self.scale = parameter_scales(model, frames)[free]
+        self.regressor_scale = np.zeros(0)
+        prior_diag = _prior_diagonal(free, prior_sd, noise_mm, q.shape[0])
+        self.objective = BatchedObjective(model, q, T, w, free, self.scale, frames, position_only, marker,
+                                          prior_diag, loss, loss_scale_mm)
+        self.x = ca.MX.sym("x", self.scale.size)
+        self._f = ObjectiveCallback(self.objective)  # kept alive with the problem: CasADi does not own them
+        self.f = self._f(self.x)
+        self.hess_lag = HessianCallback(self.objective)
+
+    def delta(self, x):
+        """The full error vector of scaled free variables ``x``."""
+        return self.objective.delta(x)
+
+    def regressor_values(self, x):
+        """No joint regressors: ``(0,)``."""
+        return np.zeros(0)
+
+    def value_gradient(self, x):
+        """``(f, ∇f)`` at ``x`` as a float and a ``(k,)`` array."""
+        f, g, _ = self.objective.derivatives(x)
+        return f, g
 
 
 def _check_inputs(model, meas):
@@ -627,7 +667,7 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
              tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True,
              progress=None, choose=None, prior_sd=None, noise_mm=None, loss="l2", loss_scale_mm=None,
              hessian="exact", estimate_prior=False, joint_regressors=None,
-             regressor_names=None) -> IdentificationResult:
+             regressor_names=None, engine="auto") -> IdentificationResult:
     """Identify the D-H errors of ``model`` (and with ``frames`` its base and tool) from measurements.
 
     Parameters
@@ -707,6 +747,13 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     regressor_names : sequence of str, optional
         One name per regressor, its unit in it (``"c2_rad_per_Nm"``);
         default ``p1``, ``p2``, ...
+    engine : {"auto", "batched", "graph"}
+        How the objective reaches the solver (:data:`ENGINES`): ``"auto"``
+        takes the batched engine (:mod:`invcal.identify.least_squares`; its
+        time and memory per row do not depend on the number of rows) with
+        the Gauss-Newton Hessian and no joint regressors, the graph engine
+        otherwise. For thousands of poses use ``hessian="gauss-newton"``
+        (``invcal identify``'s default).
 
     Returns
     -------
@@ -737,6 +784,12 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         raise IdentificationInputError(f"unknown loss {loss!r} ({', '.join(LOSSES)})")
     if hessian not in HESSIANS:
         raise IdentificationInputError(f"unknown hessian {hessian!r} ({', '.join(HESSIANS)})")
+    if engine not in ENGINES:
+        raise IdentificationInputError(f"unknown engine {engine!r} ({', '.join(ENGINES)})")
+    batched = engine == "batched" or (engine == "auto" and hessian == "gauss-newton" and joint_regressors is None)
+    if batched and (hessian != "gauss-newton" or joint_regressors is not None):
+        raise IdentificationInputError("the batched engine needs the Gauss-Newton Hessian and no joint regressors "
+                                       "(engine='graph' has both)")
     regressors = None
     if joint_regressors is not None:
         regressors, regressor_names, regressor_scale = _joint_regressors(
@@ -767,7 +820,8 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     n_dh = model.n_kinematic
     M = q.shape[0]
     per, kind = (3, "positions") if position_only else (6, "poses")
-    extra = {"position_only": position_only, "tool": tool if frames else None, "loss": loss, "hessian": hessian}
+    extra = {"position_only": position_only, "tool": tool if frames else None, "loss": loss, "hessian": hessian,
+             "engine": "batched" if batched else "graph"}
     allowed = np.ones(len(model.error_names(frames)), dtype=bool)
     if frames and tool == "point" and marker is None:
         allowed[n_dh + 9 : n_dh + 12] = False  # the tool's rotation moves no point
@@ -862,8 +916,12 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     reg = {} if regressors is None else {"regressors": regressors, "regressor_scale": regressor_scale}
 
     def solve(noise, scale, x_start, sd):
-        problem = _Problem(start, q, T, w, free, frames, position_only, marker, sd, noise, loss if scale else "l2",
-                           scale, hessian, **reg)
+        if batched:
+            problem = _BatchedProblem(start, q, T, w, free, frames, position_only, marker, sd, noise,
+                                      loss if scale else "l2", scale)
+        else:
+            problem = _Problem(start, q, T, w, free, frames, position_only, marker, sd, noise,
+                               loss if scale else "l2", scale, hessian, **reg)
         out = _solve(problem, x_start, **settings)
         return problem, out
 
@@ -997,7 +1055,7 @@ def _evidence(robot, delta, e, weights, q, w, frames, marker, free, prior_sd, no
     used = w > 0
     root = np.sqrt(weights)
     r = (np.nan_to_num(e[:, used]) * np.sqrt(w[used])) * root[:, None]
-    A = _weighted_jacobian(robot, q, w, frames, marker, free) * np.repeat(root, int(used.sum()))[:, None]
+    A = measured_factor(robot, q, w, frames, marker, free, weights)  # Rᵀ R = Jᵀ J of the weighted rows
     JtJ = A.T @ A
     lam0 = np.zeros(int(free.sum()))
     if prior_sd is not None:
@@ -1066,11 +1124,12 @@ def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None
     names = [nm for nm, f in zip(result.model.error_names(frames), free) if f]
     used = w > 0
     root = np.sqrt(np.ones(len(result.residuals)) if row_weights is None else np.asarray(row_weights, float))
-    A = _weighted_jacobian(result.robot, q, w, frames, marker, free)
-    if columns is not None:
-        A = np.hstack([A, columns])
+    if columns is None:  # Rᵀ R = Jᵀ J of the weighted rows: the same numbers from p rows
+        A = measured_factor(result.robot, q, w, frames, marker, free, root**2)
+    else:
+        A = np.hstack([_weighted_jacobian(result.robot, q, w, frames, marker, free), columns])
         names = names + list(result.regressor_names)
-    A = A * np.repeat(root, int(used.sum()))[:, None]
+        A = A * np.repeat(root, int(used.sum()))[:, None]
     JtJ = A.T @ A
     r = np.nan_to_num(result.residuals[:, used]) * np.sqrt(w[used]) * root[:, None]
     if noise_mm is None:
@@ -1101,11 +1160,35 @@ def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None
 CORRELATION_FLAG = 0.9
 
 
+#: After this many consecutive iterations whose line search shortened the step, IPOPT's watchdog tries full
+#: steps (and returns to where it was if a few of them do not make progress; IPOPT's default waits for 10).
+#: Near the optimum the decrease a Gauss-Newton step brings (about 1e-16 mm²) is below the objective's
+#: rounding (about 1e-14 mm² at 20,000 poses: each residual is a difference of lengths near a metre), so the
+#: line search cannot see it and backtracks tens of times per iteration; with IPOPT's default, 5,000 poses
+#: ended "Solved_To_Acceptable_Level" after 17 iterations. The convergence test is unchanged: success is still
+#: only ``Solve_Succeeded``.
+WATCHDOG_TRIGGER = 1
+#: IPOPT's options besides ``tol`` and ``max_iter`` (its "acceptable level" exit stays, and counts as failure).
+IPOPT_OPTIONS = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                 "ipopt.watchdog_shortened_iter_trigger": WATCHDOG_TRIGGER}
+
+
+def _stopping(stats, tol):
+    """What stopped IPOPT, from its statistics: the test, its tolerance and the final errors."""
+    its = stats.get("iterations") or {}
+    last = {key: float(its[key][-1]) for key in ("inf_du", "inf_pr", "obj") if its.get(key)}
+    status = stats["return_status"]
+    test = ("IPOPT's convergence test: the scaled optimality error (the gradient of the mean-square objective, "
+            f"per variable scale of 1 mm or 1 mrad, which does not grow with the number of poses) at most {tol:g}"
+            if status == "Solve_Succeeded" else f"IPOPT stopped without converging: {status}")
+    return {"test": test, "tol": float(tol), "status": status, "iterations": int(stats["iter_count"]),
+            "dual_infeasibility": last.get("inf_du"), "objective_mm2": last.get("obj")}
+
+
 def _solve(problem, x0, method, tol, max_iter, hessian):
     """Run IPOPT or BFGS on a :class:`_Problem` from ``x0``; a dict with x, success, status, iterations, seconds."""
     if method == "ipopt":
-        options = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
-                   "ipopt.max_iter": max_iter}
+        options = dict(IPOPT_OPTIONS, **{"ipopt.tol": tol, "ipopt.max_iter": max_iter})
         if problem.hess_lag is not None:
             options["hess_lag"] = problem.hess_lag
         solver = ca.nlpsol("identification", "ipopt", {"x": problem.x, "f": problem.f}, options)
@@ -1115,15 +1198,15 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
         seconds = time.perf_counter() - t0
         stats = solver.stats()
         status = stats["return_status"]
+        extra = {"stopping": _stopping(stats, tol)}
+        if problem.engine == "batched":
+            extra["evaluations"] = dict(problem.objective.evaluations)
         return {"x": np.asarray(sol["x"], dtype=float).ravel(), "success": status == "Solve_Succeeded",
-                "status": status, "iterations": int(stats["iter_count"]), "seconds": seconds, "extra": {}}
+                "status": status, "iterations": int(stats["iter_count"]), "seconds": seconds, "extra": extra}
     if method == "bfgs":
-        def fun(x):
-            f, g = problem.fg(x)
-            return float(f), np.asarray(g, dtype=float).ravel()
-
         t0 = time.perf_counter()
-        res = scipy.optimize.minimize(fun, x0, jac=True, method="BFGS", options={"gtol": tol, "maxiter": max_iter})
+        res = scipy.optimize.minimize(problem.value_gradient, x0, jac=True, method="BFGS",
+                                      options={"gtol": tol, "maxiter": max_iter})
         seconds = time.perf_counter() - t0
         success, message = bool(res.success), str(res.message)
         gradient = float(np.max(np.abs(res.jac))) if np.size(res.jac) else 0.0
@@ -1135,8 +1218,12 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
             success = True
             message = (f"converged to rounding: {message.rstrip('.')}; step left {step:.2g} scaled units "
                        f"(<= {BFGS_PRECISION_STEP:g}), gradient {gradient:.2g}")
+        test = (f"BFGS: gradient inf-norm of the mean-square objective at most {tol:g}" if res.success else
+                message if success else f"BFGS stopped without converging: {message}")
         return {"x": res.x, "success": success, "status": message, "iterations": int(res.nit), "seconds": seconds,
-                "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step}}
+                "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step,
+                          "stopping": {"test": test, "tol": float(tol), "status": message,
+                                       "iterations": int(res.nit), "gradient_inf_norm": gradient}}}
     raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
 
 

@@ -104,7 +104,8 @@ def summary_json(result, meas, options) -> dict:
     the column-scaled Jacobian of the free errors at the result),
     ``position_rms_mm / _mean_mm / _max_mm`` over the measured points (and
     ``by_marker``), the noise estimate, the loss and its scale, the outlying
-    rows, and the options.
+    rows, what stopped the solver (``stopping``: the test, its tolerance, the final dual infeasibility)
+    and the engine, and the options.
     """
     e = result.residuals
     dist = np.linalg.norm(np.nan_to_num(e[:, :3]), axis=1)
@@ -122,6 +123,9 @@ def summary_json(result, meas, options) -> dict:
                      + (f" {meas.marker[i]}" if getattr(meas, "marker", ()) else "") for i in extra.get("outliers", [])],
         "options": options,
     }
+    if extra.get("stopping"):
+        out["stopping"] = {k: extra["stopping"][k] for k in ("test", "tol", "dual_infeasibility")}
+        out["engine"] = extra.get("engine")
     if not extra.get("position_only"):
         ang = np.degrees(np.linalg.norm(e[:, 3:], axis=1))
         out.update(orientation_rms_deg=float(np.sqrt(np.mean(ang**2))), orientation_max_deg=float(ang.max()))
@@ -182,26 +186,25 @@ def posterior_lines(result) -> list:
     return lines
 
 
-def residual_rows(result, point_id):
-    """Rows of ``residuals.csv``: per point, position (mm) and orientation (deg) errors before and after.
+def residual_columns(result, point_id) -> dict:
+    """Columns of ``residuals.csv``: per point, position (mm) and orientation (deg) errors before and after.
 
     Position-only measurements have no orientation columns; their position
     residual components ``dx_mm, dy_mm, dz_mm`` (measured minus model, after) are given instead.
+    Values are floats (``point_id`` strings, the 1-based row where empty).
     """
     position_only = bool(result.extra.get("position_only"))
-    rows = []
-    for k, pid in enumerate(point_id):
-        b, a = result.residuals_before[k], result.residuals[k]
-        row = {"point_id": pid or str(k + 1), "position_before_mm": float(np.linalg.norm(b[:3]))}
-        if not position_only:
-            row["orientation_before_deg"] = float(np.degrees(np.linalg.norm(b[3:])))
-        row["position_after_mm"] = float(np.linalg.norm(a[:3]))
-        if position_only:
-            row.update(dx_mm=float(a[0]), dy_mm=float(a[1]), dz_mm=float(a[2]))
-        else:
-            row["orientation_after_deg"] = float(np.degrees(np.linalg.norm(a[3:])))
-        rows.append(row)
-    return rows
+    b, a = result.residuals_before, result.residuals
+    cols = {"point_id": [pid or str(k + 1) for k, pid in enumerate(point_id)],
+            "position_before_mm": np.linalg.norm(b[:, :3], axis=1)}
+    if not position_only:
+        cols["orientation_before_deg"] = np.degrees(np.linalg.norm(b[:, 3:], axis=1))
+    cols["position_after_mm"] = np.linalg.norm(a[:, :3], axis=1)
+    if position_only:
+        cols.update(dx_mm=a[:, 0].copy(), dy_mm=a[:, 1].copy(), dz_mm=a[:, 2].copy())
+    else:
+        cols["orientation_after_deg"] = np.degrees(np.linalg.norm(a[:, 3:], axis=1))
+    return cols
 
 
 def _fmt_stats(stats, tag, orientation=True, label=None):
@@ -276,6 +279,10 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
         + ("poses)" if orientation else "positions: position-only, orientation not measured)"),
         f"- method: {result.method}, status **{result.status}**, {result.iterations} iterations, "
         f"{result.time_s:.3f} s" + (f" ({result.message})" if result.message else ""),
+        *([f"- stopped by: {extra['stopping']['test']}"
+           + (f"; final dual infeasibility {extra['stopping']['dual_infeasibility']:.3g}"
+              if extra["stopping"].get("dual_infeasibility") is not None else "")
+           + (f" ({extra['engine']} engine)" if extra.get("engine") else "")] if extra.get("stopping") else []),
         (f"- weights: Q = diag(1, 1, 1, L², L², L²) / mm², L = {weights.balance_mm_per_rad:g} mm/rad" if orientation
          else "- residuals: measured minus model position (mm), unweighted"),
         (f"- Hayati links (β identified instead of d): {', '.join(hayati) or 'none'}" if hasattr(result.model, "hayati")

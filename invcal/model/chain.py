@@ -50,7 +50,13 @@ import numpy as np
 
 from . import kinematics
 from .parameters import FRAME_NAMES
-from .robot import canonical_frame, check_limits, perturbation, readonly_vector
+from .robot import (
+    canonical_frame,
+    check_limits,
+    perturbation,
+    perturbation_chart,
+    readonly_vector,
+)
 
 REVOLUTE = "revolute"
 PRISMATIC = "prismatic"
@@ -522,6 +528,33 @@ class SerialChain:
                 kinematics.frame_jacobian(sw, G[..., m:], self.base)
 
         return self._evaluate(q, [(6, p)], fill, keep=True, marker=marker)[0]
+
+    def error_chart(self, delta, frames=False) -> np.ndarray:
+        """``(p, p)`` ``C`` with ``with_errors(δ + dδ) = with_errors(δ).with_errors(C dδ)`` to first order.
+
+        The offsets and markers add (identity blocks); every placement, the
+        base and the tool compose with their perturbation (``M A P(δ) P(ε) Aᵀ``),
+        their six-blocks are :func:`~invcal.model.robot.perturbation_chart`. So
+        ``identification_jacobian`` of the chain with errors ``δ``, times ``C``,
+        is the derivative with respect to ``δ`` itself.
+
+        Parameters
+        ----------
+        delta : array_like, shape (p,)
+            Errors in the layout of ``error_names(frames)`` (mm, rad).
+        """
+        delta = np.asarray(delta, dtype=float).ravel()
+        p = len(self.error_names(frames))
+        if delta.size != p:
+            raise ValueError(f"errors must have {p} entries, got {delta.size}")
+        starts = [PER_JOINT * i for i in range(self.n + 1)]
+        if frames:
+            m = self.n_kinematic
+            starts += [m] if self.marker_names else [m, m + 6]
+        C = np.eye(p)
+        for start in starts:
+            C[start:start + 6, start:start + 6] = perturbation_chart(delta[start:start + 6])
+        return C
 
     # ---------------------------------------------------------- derivations
     def split_errors(self, delta, frames=None):

@@ -12,6 +12,7 @@ from .rotations import (
     matrix_from_quaternion,
     matrix_from_rotvec,
     quaternion_from_matrix,
+    right_jacobian,
 )
 
 
@@ -21,6 +22,20 @@ def perturbation(delta) -> np.ndarray:
     P[:3, :3] = matrix_from_rotvec(np.asarray(delta[3:], dtype=float))
     P[:3, 3] = delta[:3]
     return P
+
+
+def perturbation_chart(delta) -> np.ndarray:
+    """``(6, 6)`` ``C`` with ``P(δ + dδ) = P(δ) P(C dδ)`` to first order (:func:`perturbation`).
+
+    ``C = diag(R(δ)ᵀ, J_r(δ[3:]))``: a translation step ``dδ[:3]`` in the outer
+    frame is ``R(δ)ᵀ dδ[:3]`` in the perturbed one, and a rotation-vector step
+    maps through SO(3)'s right Jacobian (:func:`~invcal.model.rotations.right_jacobian`).
+    """
+    delta = np.asarray(delta, dtype=float)
+    C = np.zeros((6, 6))
+    C[:3, :3] = matrix_from_rotvec(delta[3:6]).T
+    C[3:, 3:] = right_jacobian(delta[3:6])
+    return C
 
 
 def canonical_frame(value, name):
@@ -429,6 +444,31 @@ class DHRobot:
 
         (G,) = self._evaluate(q, [(6, m + 12 * bool(frames))], fill, keep_joints=True, keep_links=True)
         return G
+
+    def error_chart(self, delta, frames=False) -> np.ndarray:
+        """``(p, p)`` ``C`` with ``with_errors(δ + dδ) = with_errors(δ).with_errors(C dδ)`` to first order.
+
+        D-H errors add, so their block is the identity; the base and tool
+        errors compose (``B P(δ) P(ε)``), their blocks are
+        :func:`perturbation_chart`. So ``identification_jacobian`` of the
+        robot with errors ``δ``, times ``C``, is the derivative with respect
+        to ``δ`` itself (what an optimiser over ``δ`` needs).
+
+        Parameters
+        ----------
+        delta : array_like, shape (p,)
+            Errors in the layout of ``error_names(frames)`` (mm, rad).
+        """
+        delta = np.asarray(delta, dtype=float).ravel()
+        p = len(self.error_names(frames))
+        if delta.size != p:
+            raise ValueError(f"errors must have {p} entries, got {delta.size}")
+        C = np.eye(p)
+        if frames:
+            m = 4 * self.n
+            for start in (m, m + 6):
+                C[start:start + 6, start:start + 6] = perturbation_chart(delta[start:start + 6])
+        return C
 
     # ------------------------------------------------------------ derivations
     def with_errors(self, delta) -> "DHRobot":

@@ -162,3 +162,49 @@ def rotation_angle(R) -> np.ndarray:
     """Rotation angle (rad, in ``[0, π]``) of rotation matrices ``(..., 3, 3)``."""
     quat = quaternion_from_matrix(R)
     return 2.0 * np.arctan2(np.linalg.norm(quat[..., 1:], axis=-1), quat[..., 0])
+
+
+def _so3_terms(rotvec):
+    """``(K, K @ K, θ², θ)`` of rotation vectors ``(..., 3)``: ``K = [r]×`` ``(..., 3, 3)``."""
+    r = np.asarray(rotvec, dtype=float)
+    if r.ndim == 0 or r.shape[-1] != 3:
+        raise ValueError(f"expected shape (..., 3), got {r.shape}")
+    K = np.zeros(r.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -r[..., 2], r[..., 1], -r[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = r[..., 2], -r[..., 1], r[..., 0]
+    t2 = np.sum(r * r, axis=-1)
+    return K, K @ K, t2, np.sqrt(t2)
+
+
+#: Below this angle (rad) the SO(3) Jacobians use their Taylor series to θ⁴: truncation below 1e-17 there.
+SERIES_ANGLE_RAD = 1e-3
+
+
+def right_jacobian(rotvec) -> np.ndarray:
+    """The right Jacobian ``J_r(r)`` of SO(3), ``(..., 3, 3)``, of rotation vectors ``r`` ``(..., 3)`` (rad).
+
+    ``Exp(r + dr) = Exp(r) Exp(J_r(r) dr)`` to first order (``Exp`` the rotation
+    of a rotation vector, :func:`matrix_from_rotvec`)::
+
+        J_r(r) = I - (1 - cos θ) / θ² [r]× + (θ - sin θ) / θ³ [r]×²,   θ = |r|
+    """
+    K, K2, t2, t = _so3_terms(rotvec)
+    small = t < SERIES_ANGLE_RAD
+    ts = np.where(small, 1.0, t)
+    a = np.where(small, 0.5 - t2 / 24 + t2**2 / 720, (1 - np.cos(ts)) / ts**2)
+    b = np.where(small, 1 / 6 - t2 / 120 + t2**2 / 5040, (ts - np.sin(ts)) / ts**3)
+    return np.eye(3) - a[..., None, None] * K + b[..., None, None] * K2
+
+
+def right_jacobian_inverse(rotvec) -> np.ndarray:
+    """``J_r(r)⁻¹`` ``(..., 3, 3)`` of rotation vectors ``r`` ``(..., 3)`` (rad), angle below π.
+
+    ``Exp(r) Exp(u) = Exp(r + J_r(r)⁻¹ u)`` to first order::
+
+        J_r(r)⁻¹ = I + [r]× / 2 + (1 / θ² - (1 + cos θ) / (2 θ sin θ)) [r]×²
+    """
+    K, K2, t2, t = _so3_terms(rotvec)
+    small = t < SERIES_ANGLE_RAD
+    ts = np.where(small, 1.0, t)
+    c = np.where(small, 1 / 12 + t2 / 720 + t2**2 / 30240, 1 / ts**2 - (1 + np.cos(ts)) / (2 * ts * np.sin(ts)))
+    return np.eye(3) + 0.5 * K + c[..., None, None] * K2

@@ -1,0 +1,357 @@
+"""The identification objective evaluated batched over the measurements, for IPOPT at any number of poses.
+
+The objective of :mod:`invcal.identify.identification`, written once in the
+graph engine's terms::
+
+    f(x) = 1/(2 M) Σ_l ρ(s_l) + 1/2 Σ_j λ_j δ_j²,    s_l = |W e_l|²,   δ = S x
+
+``e_l`` the pose error (:func:`invcal.model.pose.pose_error`; the position
+part alone for position-only rows) of row ``l`` at the model with errors
+``δ``, ``W = Q^(1/2)``, ``ρ`` the loss (:func:`loss_function`), ``λ`` the
+prior's diagonal and ``S`` the free parameters' selection and scales.
+
+Here it is evaluated without a symbolic expression per row: the residuals
+and their Jacobian come from the batched numpy kinematics, chunk by chunk
+(:data:`CHUNK` rows), and reduce at once to ``f``, its gradient and the
+Gauss-Newton Hessian ``1/M Σ ρ' Jᵀ W² J`` (plus the robust loss's curvature
+along the residual, :data:`ROBUST_CURVATURE_KEEP`, and the prior), so memory
+and the size of the problem IPOPT sees do not grow with ``M``. The residual's
+Jacobian is exact (:func:`residual_jacobian`): the identification Jacobian
+of the current model, mapped to the variables by the errors' chart
+(:meth:`invcal.DHRobot.error_chart`) and to the pose error by SO(3)'s inverse
+right Jacobian; the tests hold it to finite differences and to the graph
+engine's CasADi derivatives.
+
+IPOPT reaches it through CasADi callbacks (:class:`ObjectiveCallback`):
+IPOPT stays the solver, CasADi its interface, and its stopping test is on
+the gradient of the mean, which does not grow with the data.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..model.pose import pose_error
+from ..model.rotations import right_jacobian_inverse
+
+#: Rows per chunk: bounds the temporaries (the Jacobian of a chunk, ``CHUNK x 6 x p`` floats, 10 MB at p = 42)
+#: while the per-chunk overhead stays below a few percent.
+CHUNK = 5_000
+#: Robust losses of a row's squared weighted residual ``s`` (mm²), scale ``c`` (mm): ``ρ(s)`` is ``s`` (l2),
+#: ``s`` up to ``c²`` and ``2 c √s - c²`` beyond (huber), ``c² log(1 + s / c²)`` (cauchy).
+LOSSES = ("l2", "huber", "cauchy")
+#: The Gauss-Newton Hessian of a robust row keeps at least this fraction of ``ρ'`` as curvature along the
+#: row's residual: the loss's own negative curvature (Cauchy) is added only down to ``(1 - this) ρ' JᵀJ`` there.
+ROBUST_CURVATURE_KEEP = 0.5
+
+
+def rho_expression(s, loss, scale_mm):
+    """Symbolic robust loss ``ρ(s)`` (:data:`LOSSES`) of a squared residual ``s`` (mm², CasADi)."""
+    if loss == "l2":
+        return s
+    c2 = float(scale_mm) ** 2
+    if loss == "huber":
+        return ca.if_else(s <= c2, s, 2.0 * np.sqrt(c2) * ca.sqrt(ca.fmax(s, c2)) - c2)
+    if loss == "cauchy":
+        return c2 * ca.log1p(s / c2)
+    raise ValueError(f"unknown loss {loss!r} ({', '.join(LOSSES)})")
+
+
+def loss_function(loss, scale_mm) -> ca.Function:
+    """CasADi ``rho(s) -> (ρ, ρ', ρ'')`` of one squared residual ``s`` (mm²): the loss written once."""
+    s = ca.SX.sym("s")
+    rho = rho_expression(s, loss, scale_mm)
+    d1 = ca.gradient(rho, s)
+    return ca.Function("rho", [s], [rho, d1, ca.gradient(d1, s)])
+
+
+def robust_along(rho_prime, rho_second, s):
+    """The Gauss-Newton Hessian's weight on ``(Jᵀr)(Jᵀr)ᵀ`` of a row: ``max(2 ρ'', -(1 - keep) ρ' / s)``.
+
+    Works on CasADi expressions and on numpy arrays alike.
+    """
+    floor = 1e-300
+    if isinstance(s, np.ndarray):
+        return np.maximum(2.0 * rho_second, -(1.0 - ROBUST_CURVATURE_KEEP) * rho_prime / np.maximum(s, floor))
+    return ca.fmax(2.0 * rho_second, -(1.0 - ROBUST_CURVATURE_KEEP) * rho_prime / ca.fmax(s, floor))
+
+
+def residual_jacobian(robot, q, T, frames=False, marker=None, position_only=False, jacobian=True):
+    """Residuals of measured poses at ``robot`` and their derivative with respect to its errors.
+
+    Parameters
+    ----------
+    robot : DHRobot or SerialChain
+        The model, with its current errors folded in.
+    q : ndarray, shape (N, n)
+        Commanded joint values (rad, mm for prismatic joints).
+    T : ndarray, shape (N, 4, 4)
+        Measured end frames (mm); only the position column is read when
+        ``position_only``.
+    frames : bool
+        Whether the base and tool (or marker) errors are among the errors.
+    marker : ndarray of int, shape (N,), optional
+        The marker each row measures (a chain with markers; position-only).
+    position_only : bool
+        Residuals of the measured positions only.
+    jacobian : bool
+        Whether to compute the derivative.
+
+    Returns
+    -------
+    e : ndarray, shape (N, m)
+        ``pose_error(T, robot.fk(q))`` (m = 6; mm, rad), or the position
+        part ``p_measured - p_model`` (m = 3, mm).
+    J : ndarray, shape (N, m, p) or None
+        ``∂e / ∂ε`` for errors ``ε`` applied to ``robot``
+        (``robot.with_errors(ε)``, layout of ``robot.error_names(frames)``):
+        ``-G`` for positions, ``-J_r(r)⁻¹ G_ω`` for the rotation vector ``r``
+        of ``R_measured R_modelᵀ`` (``G`` the identification Jacobian, world
+        coordinates).
+    """
+    q = np.asarray(q, dtype=float)
+    if marker is not None and not position_only:
+        raise ValueError("rows that measure markers are position-only (a marker is a point)")
+    if marker is None:
+        T_model = robot.fk(q)
+        point = T_model[:, :3, 3]
+    else:
+        point = robot.marker_positions(q, marker)
+    if position_only:
+        e = T[:, :3, 3] - point
+    else:
+        e = pose_error(T, T_model)
+    if not jacobian:
+        return e, None
+    if marker is None:
+        G = robot.identification_jacobian(q, frames=frames)
+    else:
+        G = robot.identification_jacobian(q, frames=frames, marker=marker)
+    if position_only:
+        return e, -G[:, :3]
+    J = np.empty_like(G)
+    J[:, :3] = -G[:, :3]
+    J[:, 3:] = -(right_jacobian_inverse(e[:, 3:]) @ G[:, 3:])
+    return e, J
+
+
+class BatchedObjective:
+    """The identification objective, its gradient and Gauss-Newton Hessian at scaled free variables ``x``.
+
+    Parameters
+    ----------
+    model : DHRobot or SerialChain
+        The start model; ``δ = 0`` is the model itself.
+    q : ndarray, shape (M, n)
+    T : ndarray, shape (M, 4, 4)
+        Measured end frames (mm); NaN rotation parts allowed when ``position_only``.
+    w : ndarray, shape (6,)
+        ``Q``'s diagonal (1/mm² units of :class:`~invcal.identify.identification.PoseWeights`).
+    free : ndarray of bool, shape (p,)
+    scale : ndarray, shape (k,)
+        The free variables' scales (mm or rad per unit of ``x``).
+    frames, position_only, marker
+        As :func:`residual_jacobian`.
+    prior_diag : ndarray, shape (p,), optional
+        ``λ`` (1/mm² per error unit², already divided by ``M``): the prior's
+        term ``1/2 Σ λ_j δ_j²``.
+    loss : str
+        :data:`LOSSES`.
+    loss_scale_mm : float, optional
+        The robust loss's scale.
+
+    Attributes
+    ----------
+    evaluations : dict
+        How many value-only and value-gradient-Hessian evaluations ran.
+    """
+
+    def __init__(self, model, q, T, w, free, scale, frames=False, position_only=False, marker=None,
+                 prior_diag=None, loss="l2", loss_scale_mm=None):
+        self.model = model
+        self.q = np.ascontiguousarray(q, dtype=float)
+        self.T = np.asarray(T, dtype=float)
+        self.M = self.q.shape[0]
+        self.free = np.asarray(free, dtype=bool)
+        self.scale = np.asarray(scale, dtype=float)
+        self.frames = frames
+        self.position_only = position_only
+        self.marker = None if marker is None else np.asarray(marker, dtype=int)
+        w = np.asarray(w, dtype=float)
+        self.root_w = np.sqrt(w[:3] if position_only else w)
+        self.prior = np.zeros(self.free.size) if prior_diag is None else np.asarray(prior_diag, dtype=float)
+        self.loss = loss
+        self.rho = None if loss == "l2" else loss_function(loss, loss_scale_mm)
+        self.evaluations = {"value": 0, "derivatives": 0}
+        self._value = (None, None)
+        self._derivatives = (None, None)
+
+    def delta(self, x) -> np.ndarray:
+        """``(p,)`` the full error vector of scaled free variables ``x``."""
+        dk = np.zeros(self.free.size)
+        dk[self.free] = self.scale * np.asarray(x, dtype=float).ravel()
+        return dk
+
+    def _loss(self, s):
+        """``(ρ, ρ', ρ'')`` of the rows' squared residuals ``s`` ``(N,)``."""
+        if self.rho is None:
+            return s, np.ones_like(s), np.zeros_like(s)
+        return tuple(np.asarray(o, dtype=float).ravel() for o in self.rho.map(s.size)(s[None, :]))
+
+    def _chunks(self):
+        return [slice(start, min(start + CHUNK, self.M)) for start in range(0, self.M, CHUNK)]
+
+    def _rows(self, robot, part, jacobian):
+        marker = None if self.marker is None else self.marker[part]
+        e, J = residual_jacobian(robot, self.q[part], self.T[part], self.frames, marker, self.position_only, jacobian)
+        return e * self.root_w, J
+
+    def value(self, x) -> float:
+        """``f(x)`` (mm²)."""
+        key = np.asarray(x, dtype=float).tobytes()
+        if self._derivatives[0] == key:
+            return self._derivatives[1][0]
+        if self._value[0] == key:
+            return self._value[1]
+        self.evaluations["value"] += 1
+        dk = self.delta(x)
+        robot = self.model.with_errors(dk)
+        total = 0.0
+        for part in self._chunks():
+            r, _ = self._rows(robot, part, False)
+            total += float(np.sum(self._loss(np.einsum("ij,ij->i", r, r))[0]))
+        f = 0.5 * total / self.M + 0.5 * float(np.dot(self.prior, dk**2))
+        self._value = (key, f)
+        return f
+
+    def derivatives(self, x):
+        """``(f, g (k,), H (k, k))`` at ``x``: the value, the exact gradient, the Gauss-Newton Hessian."""
+        key = np.asarray(x, dtype=float).tobytes()
+        if self._derivatives[0] == key:
+            return self._derivatives[1]
+        self.evaluations["derivatives"] += 1
+        dk = self.delta(x)
+        robot = self.model.with_errors(dk)
+        chart = self.model.error_chart(dk, self.frames)[:, self.free] * self.scale  # (p, k): ∂ε/∂x
+        k = self.scale.size
+        total, g, H = 0.0, np.zeros(k), np.zeros((k, k))
+        for part in self._chunks():
+            r, Je = self._rows(robot, part, True)
+            rows, m = r.shape
+            J = (Je.reshape(rows * m, -1) @ chart).reshape(rows, m, k) * self.root_w[:, None]
+            s = np.einsum("ij,ij->i", r, r)
+            rho, d1, d2 = self._loss(s)
+            total += float(np.sum(rho))
+            Jr = np.einsum("imk,im->ik", J, r)  # (rows, k): Jᵀ r per row
+            g += d1 @ Jr
+            A = J.reshape(rows * m, k)
+            if self.rho is None:
+                H += A.T @ A
+            else:
+                A = A * np.repeat(np.sqrt(d1), m)[:, None]
+                H += A.T @ A + Jr.T @ (robust_along(d1, d2, s)[:, None] * Jr)
+            del r, Je, J, A, Jr  # one chunk's temporaries at a time: freed before the next chunk's are made
+        sx = self.scale
+        prior_x = self.prior[self.free] * sx**2  # the prior in the variables x
+        f = 0.5 * total / self.M + 0.5 * float(np.dot(self.prior, dk**2))
+        g = g / self.M + prior_x * np.asarray(x, dtype=float).ravel()
+        H = H / self.M + np.diag(prior_x)
+        out = (f, g, H)
+        self._derivatives = (key, out)
+        return out
+
+
+class _Gradient(ca.Callback):
+    """``(x, f) -> ∇fᵀ`` (1 x k): the Jacobian CasADi asks :class:`ObjectiveCallback` for."""
+
+    def __init__(self, objective, name, opts):
+        ca.Callback.__init__(self)
+        self.objective = objective
+        self.k = objective.scale.size
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.k, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, self.k)
+
+    def eval(self, arg):
+        _, g, _ = self.objective.derivatives(np.asarray(arg[0], dtype=float).ravel())
+        return [ca.DM(g.reshape(1, -1))]
+
+
+class ObjectiveCallback(ca.Callback):
+    """``f(x)`` of a :class:`BatchedObjective` as a CasADi function, with its exact gradient.
+
+    Keep a reference for as long as a solver built on it lives (CasADi does not own Python callbacks).
+    """
+
+    def __init__(self, objective, name="identification_objective"):
+        ca.Callback.__init__(self)
+        self.objective = objective
+        self.k = objective.scale.size
+        self._gradient = None
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.k, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, 1)
+
+    def eval(self, arg):
+        return [ca.DM(self.objective.value(np.asarray(arg[0], dtype=float).ravel()))]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._gradient = _Gradient(self.objective, name, opts)
+        return self._gradient
+
+
+class HessianCallback(ca.Callback):
+    """IPOPT's ``hess_lag``: ``(x, p, lam_f, lam_g) -> triu(lam_f H)`` with the Gauss-Newton ``H``."""
+
+    def __init__(self, objective, name="identification_hessian"):
+        ca.Callback.__init__(self)
+        self.objective = objective
+        self.k = objective.scale.size
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 4
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ("x", "p", "lam_f", "lam_g")[i]
+
+    def get_name_out(self, i):
+        return "triu_hess_gamma_x_x"
+
+    def get_sparsity_in(self, i):
+        return (ca.Sparsity.dense(self.k, 1), ca.Sparsity.dense(0, 1), ca.Sparsity.dense(1, 1),
+                ca.Sparsity.dense(0, 1))[i]
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.upper(self.k)
+
+    def eval(self, arg):
+        _, _, H = self.objective.derivatives(np.asarray(arg[0], dtype=float).ravel())
+        return [ca.triu(ca.DM(float(arg[2]) * H))]
