@@ -48,6 +48,11 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
 ``reproduce``
     Wall time of ``invcal reproduce`` (``--quick`` with this script's
     ``--quick``) in a fresh process.
+``identification_jacobian``
+    The identification residual and its Jacobian (Puma 560, Hayati links,
+    base and tool: 36 errors) at 10,000 poses: the batched engine's numpy
+    path against the same residual differentiated by CasADi and compiled to
+    C. ``max_residual_mm``: the largest difference between the two.
 ``identification_scale``
     ``invcal identify puma560`` with its default options on ``invcal simulate
     --points random:N`` data (N = 120, 1,000, 5,000, 20,000, 100,000; ``--quick``
@@ -557,6 +562,55 @@ def task_tracker_convergence(ctx):
     return rows
 
 
+def task_identification_jacobian(ctx):
+    """The identification residual and its Jacobian at 10,000 poses: the batched engine's numpy path
+    (:func:`invcal.identify.least_squares.residual_jacobian`, the identification Jacobian and the error chart)
+    against the same residual differentiated by CasADi and compiled to C (a serial map over chunks, 2 threads)."""
+    import casadi as ca
+
+    from invcal import puma560
+    from invcal.identify.least_squares import residual_jacobian
+    from invcal.model import symbolic
+    from invcal.model.compiled import BatchedFunction
+
+    N, repeats = ctx.size["fk_points"], ctx.size["repeats"]
+    rng = np.random.default_rng(SEED)
+    model = puma560().with_hayati().with_frames(np.eye(4), np.eye(4))
+    p = len(model.error_names(True))
+    d0 = np.where(model.error_is_length(True), rng.normal(0, 0.5, p), rng.normal(0, 1e-3, p))
+    robot = model.with_errors(d0)
+    q = rng.uniform(0.6 * model.lower, 0.6 * model.upper, (N, model.n))
+    T = robot.fk(q)
+    T[:, :3, 3] += rng.normal(0, 0.01, (N, 3))
+
+    def numpy_path():
+        e, J = residual_jacobian(robot, q, T, frames=True)
+        return e, (J.reshape(-1, p) @ model.error_chart(d0, True)).reshape(N, 6, p)
+
+    qs, Ts, dks = ca.SX.sym("q", model.n), ca.SX.sym("T", 4, 4), ca.SX.sym("dk", p)
+    e = symbolic.pose_error(Ts, model.casadi_fk(True)(qs, dks))
+    f = ca.Function("identification_rows", [qs, ca.vec(Ts), dks], [e, ca.densify(ca.jacobian(e, dks).T)])
+    batched = BatchedFunction(f)  # compiled (or loaded) here: the compile task reports its time
+    T_cols = np.ascontiguousarray(np.swapaxes(T, 1, 2).reshape(N, 16))  # CasADi's column-major 4 x 4
+    D = np.tile(d0, (N, 1))
+
+    def compiled_path():
+        e, J = batched(q, T_cols, D)  # J.T column-major: J row-major
+        return e, J.reshape(N, 6, p)
+
+    e_np, J_np = numpy_path()
+    e_c, J_c = compiled_path()
+    residual = max(np.abs(e_np - e_c).max(), np.abs(J_np - J_c).max())
+    ours, theirs = interleaved_us([numpy_path, compiled_path], repeats, N)
+    kept = "numpy" if ours <= theirs else "compiled"
+    how = ("CasADi C, " if batched.compiled else "NOT compiled (fallback), ") + f"{batched.threads} threads"
+    rows = [row("identification_jacobian", "invcal_numpy", N, ours, np.abs(e_np).max(),
+                note=f"residual and Jacobian (6 x {p}) per pose; the batched identification engine uses this path"),
+            row("identification_jacobian", "casadi_ad_compiled", N, theirs, residual,
+                note=f"{how}; max difference from the numpy path {residual:.2g}; faster: {kept}")]
+    return relate(rows, "invcal_numpy")
+
+
 #: Poses of the ``identification_scale`` task, and the largest the graph engine (IPOPT as it was) runs at.
 SCALE_POSES = {"full": (120, 1000, 5000, 20000, 100000), "quick": (120, 1000, 5000)}
 SCALE_GRAPH_MAX = 20000
@@ -641,8 +695,8 @@ def task_identification_scale(ctx):
                 rows[-2]["note"] += f"; vs graph: {mm:.2g} mm, {rad:.2g} rad"
                 rows[-2]["target_met"] = bool(rows[-2]["target_met"] and mm <= 1e-6 and rad <= 1e-9)
                 rows[-2]["target"] += ", same errors as graph to 1e-6 mm / 1e-9 rad"
-            rows[-1 if N > SCALE_GRAPH_MAX else -2:] = relate(rows[-1 if N > SCALE_GRAPH_MAX else -2:],
-                                                             f"batched_{N}")
+            # the batched row and the graph row (run or not): speedup = IPOPT as it was over the batched engine
+            rows[-2:] = relate(rows[-2:], f"graph_today_{N}" if N <= SCALE_GRAPH_MAX else f"batched_{N}")
     return rows
 
 
@@ -671,7 +725,8 @@ def task_compile(ctx):
 TASKS = {"fk_jacobian": task_fk_jacobian, "rotations": task_rotations, "inverse": task_inverse, "hopfield": task_hopfield,
          "pisigma": task_pisigma, "identification": task_identification, "single_point": task_single_point,
          "reproduce": task_reproduce, "tracker_convergence": task_tracker_convergence,
-         "identification_scale": task_identification_scale, "compile": task_compile}
+         "identification_jacobian": task_identification_jacobian, "identification_scale": task_identification_scale,
+         "compile": task_compile}
 
 
 # --------------------------------------------------------------------------- output

@@ -76,7 +76,8 @@ def _cell(v):
 
 
 def columns_to_csv(columns) -> str:
-    """CSV text of ``{name: values}`` columns of equal length, the same bytes as :func:`rows_to_csv` of the rows.
+    """CSV text of ``{name: values}`` columns of equal length: the bytes :func:`rows_to_csv` writes for the same
+    values as rows.
 
     For long tables: one formatting pass per column instead of one dict per row.
     """

@@ -620,6 +620,56 @@ def test_evaluation_memory_does_not_grow_with_the_rows(hayati, monkeypatch):
     assert peaks[1] <= 1.3 * peaks[0], peaks
 
 
+def test_the_factor_gives_the_full_stacks_analysis(hayati):
+    """``analyse`` on the QR factor (``measured_factor``) against ``analyse`` on the whole weighted stack, for
+    full poses and tracker positions, with more rows than parameters and with fewer (10 positions, 30 rows
+    for 33 parameters): the same rank, held set and number of null-space combinations, and singular values
+    within 1e-10 of the largest (QR and SVD are backward stable: rounding 1e-16 relative to the largest
+    singular value, amplified by the stack's few thousand rows)."""
+    from invcal.identify import identifiability as ident
+
+    tracker = simulated_tracker(300, 41)
+    for meas, count in ((simulated_cmm(300, 40), 300), (tracker, 300), (tracker, 10)):
+        start = hayati.with_frames(np.eye(4), np.eye(4), tool_point=not meas.orientation)
+        w = PoseWeights(500.0).diagonal()
+        if not meas.orientation:
+            w[3:] = 0.0
+        q = meas.q[:count]
+        names = start.error_names(True)
+        full = ident.weighted_stack(start, q, w, True)
+        moves = np.linalg.norm(full, axis=0) > 0
+        keep = ident.structural_free(start, w, True, moves)[1][moves]
+        R = ident.measured_factor(start, q, w, True)
+        assert R.shape == (len(names), len(names))
+        picked = [n for n, m in zip(names, moves) if m]
+        a = ident.analyse(full[:, moves], picked, count, keep=keep)
+        b = ident.analyse(R[:, moves], picked, count, keep=keep)
+        assert (a.rank, len(a.null_space)) == (b.rank, len(b.null_space))
+        np.testing.assert_array_equal(a.reduced, b.reduced)
+        np.testing.assert_allclose(b.singular_values, a.singular_values, rtol=0, atol=1e-10 * a.singular_values[0])
+
+
+def test_an_error_inside_an_evaluation_is_raised_not_a_bad_point(hayati, cli_options, monkeypatch):
+    """IPOPT takes an exception in an evaluation for a point where the objective cannot be evaluated and
+    shortens its step, which can still end in ``Solve_Succeeded``; the batched engine records the exception
+    and ``identify`` raises it after the solve (here: a failure at the 4th value evaluation, a trial point)."""
+    meas = simulated_cmm(300, 51)
+    calls = {"n": 0}
+    plain = BatchedObjective._value_at
+
+    def failing(self, x):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise RuntimeError("evaluation failed on purpose")
+        return plain(self, x)
+
+    monkeypatch.setattr(BatchedObjective, "_value_at", failing)
+    weights, options = cli_options(hayati, meas)
+    with pytest.raises(RuntimeError, match="on purpose"):
+        identify(hayati, meas, weights, **options)
+    assert calls["n"] >= 4
+
+
 # ------------------------------------------------------------------------------- 7. failure is not success
 
 

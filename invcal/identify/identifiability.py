@@ -134,7 +134,9 @@ def measured_factor(robot, q, weights_diag, frames=False, marker=None, free=None
 
     Returns
     -------
-    ndarray, shape (min(m M, p), p)
+    ndarray, shape (p, p)
+        Zero rows below the ``m M`` of ``A`` when there are fewer: the same
+        ``p`` singular values (zeros among them) and null space as ``A``.
     """
     q = np.asarray(q, float)
     m = int(np.sum(np.asarray(weights_diag, float) > 0))
@@ -146,8 +148,9 @@ def measured_factor(robot, q, weights_diag, frames=False, marker=None, free=None
         if row_weights is not None:
             A = A * np.repeat(np.sqrt(np.asarray(row_weights, float)[part]), m)[:, None]
         R = np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r")
-    if R is None:
-        R = np.zeros((0, len(robot.error_names(frames)) if free is None else int(np.sum(free))))
+    p = len(robot.error_names(frames)) if free is None else int(np.sum(free))
+    if R is None or R.shape[0] < p:  # fewer rows than parameters: zero rows, so the SVD still has p values
+        R = np.vstack([np.zeros((0, p)) if R is None else R, np.zeros((p - (0 if R is None else R.shape[0]), p))])
     return R
 
 

@@ -35,8 +35,16 @@ other joint error linear in known functions of the configuration.
 Three solvers:
 
 * :func:`identify` with ``method="ipopt"``: IPOPT through CasADi with exact
-  first and second derivatives; variables scaled (1 mm, 1 mrad). Only
-  IPOPT's ``Solve_Succeeded`` counts as success.
+  first derivatives and exact or Gauss-Newton second derivatives; variables
+  scaled (1 mm, 1 mrad). Only IPOPT's ``Solve_Succeeded`` counts as success,
+  and the result records the test that stopped it (``extra["stopping"]``).
+  Two engines give IPOPT the same objective (:data:`ENGINES`): the batched
+  one (:mod:`invcal.identify.least_squares`, the default with the
+  Gauss-Newton Hessian) evaluates the residuals and their Jacobian over the
+  rows in chunks, so its time per row is about that of the identification
+  Jacobian and its memory does not grow with a symbolic expression per row;
+  the graph one maps one CasADi expression over the rows (exact Hessian,
+  joint regressors).
 * ``method="bfgs"``: the paper's quasi-Newton search, SciPy's BFGS on the same
   objective and exact gradient.
 * :func:`identify_linear`: the linear least-squares method on the
@@ -1164,9 +1172,9 @@ CORRELATION_FLAG = 0.9
 #: steps (and returns to where it was if a few of them do not make progress; IPOPT's default waits for 10).
 #: Near the optimum the decrease a Gauss-Newton step brings (about 1e-16 mm²) is below the objective's
 #: rounding (about 1e-14 mm² at 20,000 poses: each residual is a difference of lengths near a metre), so the
-#: line search cannot see it and backtracks tens of times per iteration; with IPOPT's default, 5,000 poses
-#: ended "Solved_To_Acceptable_Level" after 17 iterations. The convergence test is unchanged: success is still
-#: only ``Solve_Succeeded``.
+#: line search cannot see it and backtracks up to 29 times per iteration: on 20,000 simulated poses IPOPT's
+#: default took 14 iterations and 286 objective evaluations for the first solve, this 5 and 11. The
+#: convergence test is unchanged: success is still only ``Solve_Succeeded``.
 WATCHDOG_TRIGGER = 1
 #: IPOPT's options besides ``tol`` and ``max_iter`` (its "acceptable level" exit stays, and counts as failure).
 IPOPT_OPTIONS = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -1185,6 +1193,18 @@ def _stopping(stats, tol):
             "dual_infeasibility": last.get("inf_du"), "objective_mm2": last.get("obj")}
 
 
+def _raise_callback_failure(problem):
+    """Raise what went wrong inside the batched engine's callbacks during a solve (never a silent bad point).
+
+    IPOPT takes an exception in an evaluation for a point where the functions cannot be evaluated and
+    shortens its step, which could end in ``Solve_Succeeded`` with the error unseen; the objective records
+    the first one and it is raised here, after the solve.
+    """
+    failure = getattr(getattr(problem, "objective", None), "failure", None)
+    if failure is not None:
+        raise failure
+
+
 def _solve(problem, x0, method, tol, max_iter, hessian):
     """Run IPOPT or BFGS on a :class:`_Problem` from ``x0``; a dict with x, success, status, iterations, seconds."""
     if method == "ipopt":
@@ -1196,6 +1216,7 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
         with _InterruptWatch():
             sol = solver(x0=x0)
         seconds = time.perf_counter() - t0
+        _raise_callback_failure(problem)
         stats = solver.stats()
         status = stats["return_status"]
         extra = {"stopping": _stopping(stats, tol)}
@@ -1220,10 +1241,12 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
                        f"(<= {BFGS_PRECISION_STEP:g}), gradient {gradient:.2g}")
         test = (f"BFGS: gradient inf-norm of the mean-square objective at most {tol:g}" if res.success else
                 message if success else f"BFGS stopped without converging: {message}")
+        _raise_callback_failure(problem)
         return {"x": res.x, "success": success, "status": message, "iterations": int(res.nit), "seconds": seconds,
                 "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step,
                           "stopping": {"test": test, "tol": float(tol), "status": message,
-                                       "iterations": int(res.nit), "gradient_inf_norm": gradient}}}
+                                       "iterations": int(res.nit), "dual_infeasibility": gradient,
+                                       "objective_mm2": float(res.fun)}}}
     raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
 
 

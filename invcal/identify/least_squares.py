@@ -184,6 +184,7 @@ class BatchedObjective:
         self.loss = loss
         self.rho = None if loss == "l2" else loss_function(loss, loss_scale_mm)
         self.evaluations = {"value": 0, "derivatives": 0}
+        self.failure = None  # the first exception raised inside an evaluation (for the caller to raise again)
         self._value = (None, None)
         self._derivatives = (None, None)
 
@@ -209,6 +210,22 @@ class BatchedObjective:
 
     def value(self, x) -> float:
         """``f(x)`` (mm²)."""
+        return self._recorded(self._value_at, x)
+
+    def derivatives(self, x):
+        """``(f, g (k,), H (k, k))`` at ``x``: the value, the exact gradient, the Gauss-Newton Hessian."""
+        return self._recorded(self._derivatives_at, x)
+
+    def _recorded(self, evaluate, x):
+        """``evaluate(x)``, keeping the first exception in :attr:`failure` before it propagates."""
+        try:
+            return evaluate(x)
+        except Exception as exc:
+            if self.failure is None:
+                self.failure = exc
+            raise
+
+    def _value_at(self, x) -> float:
         key = np.asarray(x, dtype=float).tobytes()
         if self._derivatives[0] == key:
             return self._derivatives[1][0]
@@ -225,8 +242,7 @@ class BatchedObjective:
         self._value = (key, f)
         return f
 
-    def derivatives(self, x):
-        """``(f, g (k,), H (k, k))`` at ``x``: the value, the exact gradient, the Gauss-Newton Hessian."""
+    def _derivatives_at(self, x):
         key = np.asarray(x, dtype=float).tobytes()
         if self._derivatives[0] == key:
             return self._derivatives[1]

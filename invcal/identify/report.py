@@ -124,7 +124,7 @@ def summary_json(result, meas, options) -> dict:
         "options": options,
     }
     if extra.get("stopping"):
-        out["stopping"] = {k: extra["stopping"][k] for k in ("test", "tol", "dual_infeasibility")}
+        out["stopping"] = {k: extra["stopping"].get(k) for k in ("test", "tol", "dual_infeasibility")}
         out["engine"] = extra.get("engine")
     if not extra.get("position_only"):
         ang = np.degrees(np.linalg.norm(e[:, 3:], axis=1))
