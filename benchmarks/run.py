@@ -57,7 +57,7 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     ``invcal identify puma560`` with its default options on ``invcal simulate
     --points random:N`` data (N = 120, 1,000, 5,000, 20,000, 100,000; ``--quick``
     to 5,000), each in a fresh process: wall time and peak resident memory of
-    the command (``os.wait4``), its status and IPOPT iterations, for the
+    the command (its own ``VmHWM``), its status and IPOPT iterations, for the
     batched engine and for IPOPT as it was (the graph engine, IPOPT's default
     watchdog; up to 20,000 poses), with the largest difference of their
     identified errors. ``us_per_point``: the command's wall time per pose;
@@ -614,29 +614,40 @@ def task_identification_jacobian(ctx):
 #: Poses of the ``identification_scale`` task, and the largest the graph engine (IPOPT as it was) runs at.
 SCALE_POSES = {"full": (120, 1000, 5000, 20000, 100000), "quick": (120, 1000, 5000)}
 SCALE_GRAPH_MAX = 20000
-#: ``invcal identify`` as it was before the batched engine: the graph engine, IPOPT's default watchdog.
-_GRAPH_TODAY = """
-import sys
-import invcal.identify.identification as ident
-ident.IPOPT_OPTIONS.pop("ipopt.watchdog_shortened_iter_trigger")
-plain = ident.identify
-ident.identify = lambda *args, **kwargs: plain(*args, **{**kwargs, "engine": "graph"})
+#: Runs ``invcal`` with its arguments and writes the process's own peak resident memory (``VmHWM``, kB: the
+#: high-water mark of this program's memory, which ``exec`` starts afresh) to ``$INVCAL_BENCH_HWM`` at exit;
+#: ``ru_maxrss`` of a child would count the pages of the benchmark process it was forked from.
+_MEASURED = """
+import atexit, os, sys
+
+def _peak():
+    with open("/proc/self/status") as status:
+        kb = next(line.split()[1] for line in status if line.startswith("VmHWM:"))
+    with open(os.environ["INVCAL_BENCH_HWM"], "w") as out:
+        out.write(kb)
+
+atexit.register(_peak)
+if sys.argv[1] == "--graph-today":  # invcal identify as it was: the graph engine, IPOPT's default watchdog
+    del sys.argv[1]
+    import invcal.identify.identification as ident
+    ident.IPOPT_OPTIONS.pop("ipopt.watchdog_shortened_iter_trigger")
+    plain = ident.identify
+    ident.identify = lambda *args, **kwargs: plain(*args, **{**kwargs, "engine": "graph"})
 from invcal.cli import main
 sys.exit(main(sys.argv[1:]))
 """
 
 
 def _run_measured(cmd):
-    """Run ``cmd``; ``(returncode, wall s, peak resident memory MB, stdout, stderr)`` of that process alone."""
-    t0 = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True)
-        _, status, usage = os.wait4(proc.pid, 0)
+    """Run ``python -c _MEASURED cmd...``; ``(returncode, wall s, peak resident memory MB, stderr)``."""
+    with tempfile.TemporaryDirectory() as folder:
+        peak = Path(folder) / "hwm_kb"
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-c", _MEASURED, *cmd], capture_output=True, text=True,
+                              env={**os.environ, "INVCAL_BENCH_HWM": str(peak)})
         seconds = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        return proc.returncode, seconds, usage.ru_maxrss / 1024.0, out.read(), err.read()
+        peak_mb = float(peak.read_text()) / 1024.0 if peak.exists() else float("nan")
+    return done.returncode, seconds, peak_mb, done.stderr
 
 
 def _identified_errors(folder):
@@ -671,9 +682,7 @@ def task_identification_scale(ctx):
                     continue
                 out = Path(work) / f"{engine}{N}"
                 args = ["identify", "puma560", str(data), "--out", str(out)]
-                cmd = ([sys.executable, "-m", "invcal"] if engine == "batched" else
-                       [sys.executable, "-c", _GRAPH_TODAY]) + args
-                code, seconds, peak_mb, _, err = _run_measured(cmd)
+                code, seconds, peak_mb, err = _run_measured((["--graph-today"] if engine != "batched" else []) + args)
                 summary = _json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
                 ok = code == 0 and summary.get("success") is True
                 results[engine] = _identified_errors(out) if ok else None
