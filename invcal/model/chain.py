@@ -51,10 +51,10 @@ import numpy as np
 from . import kinematics
 from .parameters import FRAME_NAMES
 from .robot import (
+    blocks_chart,
     canonical_frame,
     check_limits,
     perturbation,
-    perturbation_chart,
     readonly_vector,
 )
 
@@ -543,18 +543,10 @@ class SerialChain:
         delta : array_like, shape (p,)
             Errors in the layout of ``error_names(frames)`` (mm, rad).
         """
-        delta = np.asarray(delta, dtype=float).ravel()
-        p = len(self.error_names(frames))
-        if delta.size != p:
-            raise ValueError(f"errors must have {p} entries, got {delta.size}")
         starts = [PER_JOINT * i for i in range(self.n + 1)]
         if frames:
-            m = self.n_kinematic
-            starts += [m] if self.marker_names else [m, m + 6]
-        C = np.eye(p)
-        for start in starts:
-            C[start:start + 6, start:start + 6] = perturbation_chart(delta[start:start + 6])
-        return C
+            starts += [self.n_kinematic] if self.marker_names else [self.n_kinematic, self.n_kinematic + 6]
+        return blocks_chart(delta, len(self.error_names(frames)), starts)
 
     # ---------------------------------------------------------- derivations
     def split_errors(self, delta, frames=None):

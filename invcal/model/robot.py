@@ -38,6 +38,24 @@ def perturbation_chart(delta) -> np.ndarray:
     return C
 
 
+def blocks_chart(delta, p, starts) -> np.ndarray:
+    """``(p, p)`` identity with :func:`perturbation_chart` of ``delta[s:s + 6]`` on the diagonal at each of
+    ``starts``: the error chart of a model whose errors there compose as perturbations and elsewhere add.
+
+    Raises
+    ------
+    ValueError
+        If ``delta`` does not have ``p`` entries.
+    """
+    delta = np.asarray(delta, dtype=float).ravel()
+    if delta.size != p:
+        raise ValueError(f"errors must have {p} entries, got {delta.size}")
+    C = np.eye(p)
+    for start in starts:
+        C[start:start + 6, start:start + 6] = perturbation_chart(delta[start:start + 6])
+    return C
+
+
 def canonical_frame(value, name):
     """Canonical ``(pose7, matrix)`` of a frame: ``(x, y, z mm, qw, qx, qy, qz)`` and its ``(4, 4)``.
 
@@ -459,16 +477,8 @@ class DHRobot:
         delta : array_like, shape (p,)
             Errors in the layout of ``error_names(frames)`` (mm, rad).
         """
-        delta = np.asarray(delta, dtype=float).ravel()
-        p = len(self.error_names(frames))
-        if delta.size != p:
-            raise ValueError(f"errors must have {p} entries, got {delta.size}")
-        C = np.eye(p)
-        if frames:
-            m = 4 * self.n
-            for start in (m, m + 6):
-                C[start:start + 6, start:start + 6] = perturbation_chart(delta[start:start + 6])
-        return C
+        m = 4 * self.n
+        return blocks_chart(delta, len(self.error_names(frames)), (m, m + 6) if frames else ())
 
     # ------------------------------------------------------------ derivations
     def with_errors(self, delta) -> "DHRobot":
