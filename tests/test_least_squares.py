@@ -670,6 +670,57 @@ def test_an_error_inside_an_evaluation_is_raised_not_a_bad_point(hayati, cli_opt
     assert calls["n"] >= 4
 
 
+def test_a_ctrl_c_inside_an_evaluation_off_the_main_thread_is_raised(hayati, cli_options, monkeypatch):
+    """Off the main thread no signal watch runs, and CasADi turns an exception in a callback into a failed
+    solve; the batched engine raises the recorded KeyboardInterrupt instead (a worker's interrupt is not a
+    solver failure)."""
+    import threading
+
+    meas = simulated_cmm(200, 52)
+    plain = BatchedObjective._value_at
+    calls = {"n": 0}
+
+    def interrupted(self, x):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return plain(self, x)
+
+    monkeypatch.setattr(BatchedObjective, "_value_at", interrupted)
+    weights, options = cli_options(hayati, meas)
+    seen = {}
+
+    def run():
+        try:
+            seen["result"] = identify(hayati, meas, weights, **options)
+        except BaseException as exc:
+            seen["raised"] = exc
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    worker.join()
+    assert isinstance(seen.get("raised"), KeyboardInterrupt), seen
+
+
+@pytest.mark.parametrize("method", ["ipopt", "bfgs"])
+def test_identify_command_records_what_stopped_the_solve(tmp_path, method):
+    """``invcal identify`` (batched engine by default) writes the stopping test in summary.json and report.md,
+    for IPOPT and for BFGS (whose record once lacked the key the summary reads)."""
+    import json
+
+    from invcal.cli import main
+
+    data = tmp_path / "m.csv"
+    assert main(["simulate", "--points", "random:150", "--seed", "3", "--out", str(data)]) == 0
+    out = tmp_path / "out"
+    assert main(["identify", "puma560", str(data), "--out", str(out), "--method", method]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["engine"] == "batched"
+    assert summary["stopping"]["dual_infeasibility"] <= summary["stopping"]["tol"] or method == "bfgs"
+    assert summary["stopping"]["test"].startswith("IPOPT's convergence test" if method == "ipopt" else "BFGS")
+    assert "- stopped by: " in (out / "report.md").read_text()
+
+
 # ------------------------------------------------------------------------------- 7. failure is not success
 
 

@@ -1240,7 +1240,7 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
             message = (f"converged to rounding: {message.rstrip('.')}; step left {step:.2g} scaled units "
                        f"(<= {BFGS_PRECISION_STEP:g}), gradient {gradient:.2g}")
         test = (f"BFGS: gradient inf-norm of the mean-square objective at most {tol:g}" if res.success else
-                message if success else f"BFGS stopped without converging: {message}")
+                f"BFGS: {message}" if success else f"BFGS stopped without converging: {message}")
         _raise_callback_failure(problem)
         return {"x": res.x, "success": success, "status": message, "iterations": int(res.nit), "seconds": seconds,
                 "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step,

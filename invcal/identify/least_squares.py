@@ -220,7 +220,7 @@ class BatchedObjective:
         """``evaluate(x)``, keeping the first exception in :attr:`failure` before it propagates."""
         try:
             return evaluate(x)
-        except Exception as exc:
+        except BaseException as exc:  # a Ctrl-C too: off the main thread nothing else would see it
             if self.failure is None:
                 self.failure = exc
             raise

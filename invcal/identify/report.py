@@ -280,7 +280,8 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
         f"- method: {result.method}, status **{result.status}**, {result.iterations} iterations, "
         f"{result.time_s:.3f} s" + (f" ({result.message})" if result.message else ""),
         *([f"- stopped by: {extra['stopping']['test']}"
-           + (f"; final dual infeasibility {extra['stopping']['dual_infeasibility']:.3g}"
+           + (f"; final {'gradient inf-norm' if result.method == 'bfgs' else 'dual infeasibility'} "
+              f"{extra['stopping']['dual_infeasibility']:.3g}"
               if extra["stopping"].get("dual_infeasibility") is not None else "")
            + (f" ({extra['engine']} engine)" if extra.get("engine") else "")] if extra.get("stopping") else []),
         (f"- weights: Q = diag(1, 1, 1, L², L², L²) / mm², L = {weights.balance_mm_per_rad:g} mm/rad" if orientation
