@@ -181,7 +181,6 @@ class BatchedObjective:
         w = np.asarray(w, dtype=float)
         self.root_w = np.sqrt(w[:3] if position_only else w)
         self.prior = np.zeros(self.free.size) if prior_diag is None else np.asarray(prior_diag, dtype=float)
-        self.loss = loss
         self.rho = None if loss == "l2" else loss_function(loss, loss_scale_mm)
         self.evaluations = {"value": 0, "derivatives": 0}
         self.failure = None  # the first exception raised inside an evaluation (for the caller to raise again)
@@ -199,6 +198,10 @@ class BatchedObjective:
         if self.rho is None:
             return s, np.ones_like(s), np.zeros_like(s)
         return tuple(np.asarray(o, dtype=float).ravel() for o in self.rho.map(s.size)(s[None, :]))
+
+    def _mean(self, total, dk) -> float:
+        """``f`` from the rows' summed loss ``total`` and the errors ``dk``: the mean, plus the prior's term."""
+        return 0.5 * total / self.M + 0.5 * float(np.dot(self.prior, dk**2))
 
     def _chunks(self):
         return [slice(start, min(start + CHUNK, self.M)) for start in range(0, self.M, CHUNK)]
@@ -238,7 +241,7 @@ class BatchedObjective:
         for part in self._chunks():
             r, _ = self._rows(robot, part, False)
             total += float(np.sum(self._loss(np.einsum("ij,ij->i", r, r))[0]))
-        f = 0.5 * total / self.M + 0.5 * float(np.dot(self.prior, dk**2))
+        f = self._mean(total, dk)
         self._value = (key, f)
         return f
 
@@ -268,9 +271,8 @@ class BatchedObjective:
                 A = A * np.repeat(np.sqrt(d1), m)[:, None]
                 H += A.T @ A + Jr.T @ (robust_along(d1, d2, s)[:, None] * Jr)
             del r, Je, J, A, Jr  # one chunk's temporaries at a time: freed before the next chunk's are made
-        sx = self.scale
-        prior_x = self.prior[self.free] * sx**2  # the prior in the variables x
-        f = 0.5 * total / self.M + 0.5 * float(np.dot(self.prior, dk**2))
+        prior_x = self.prior[self.free] * self.scale**2  # the prior in the variables x
+        f = self._mean(total, dk)
         g = g / self.M + prior_x * np.asarray(x, dtype=float).ravel()
         H = H / self.M + np.diag(prior_x)
         out = (f, g, H)
@@ -278,59 +280,61 @@ class BatchedObjective:
         return out
 
 
-class _Gradient(ca.Callback):
+class _Callback(ca.Callback):
+    """A CasADi function of a :class:`BatchedObjective` at ``x``: dense inputs and outputs of the given shapes."""
+
+    def __init__(self, objective, name, shapes_in, shapes_out, names_in=None, names_out=None, opts=None):
+        ca.Callback.__init__(self)
+        self.objective = objective
+        self.shapes_in, self.shapes_out = shapes_in, shapes_out
+        self.names_in, self.names_out = names_in, names_out
+        self.construct(name, opts or {})
+
+    def get_n_in(self):
+        return len(self.shapes_in)
+
+    def get_n_out(self):
+        return len(self.shapes_out)
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(*self.shapes_in[i])
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(*self.shapes_out[i])
+
+    def get_name_in(self, i):
+        return self.names_in[i] if self.names_in else f"i{i}"
+
+    def get_name_out(self, i):
+        return self.names_out[i] if self.names_out else f"o{i}"
+
+    def _x(self, arg):
+        return np.asarray(arg[0], dtype=float).ravel()
+
+
+class _Gradient(_Callback):
     """``(x, f) -> ∇fᵀ`` (1 x k): the Jacobian CasADi asks :class:`ObjectiveCallback` for."""
 
     def __init__(self, objective, name, opts):
-        ca.Callback.__init__(self)
-        self.objective = objective
-        self.k = objective.scale.size
-        self.construct(name, opts)
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.k, 1) if i == 0 else ca.Sparsity.dense(1, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, self.k)
+        k = objective.scale.size
+        super().__init__(objective, name, [(k, 1), (1, 1)], [(1, k)], opts=opts)
 
     def eval(self, arg):
-        _, g, _ = self.objective.derivatives(np.asarray(arg[0], dtype=float).ravel())
-        return [ca.DM(g.reshape(1, -1))]
+        return [ca.DM(self.objective.derivatives(self._x(arg))[1].reshape(1, -1))]
 
 
-class ObjectiveCallback(ca.Callback):
+class ObjectiveCallback(_Callback):
     """``f(x)`` of a :class:`BatchedObjective` as a CasADi function, with its exact gradient.
 
     Keep a reference for as long as a solver built on it lives (CasADi does not own Python callbacks).
     """
 
     def __init__(self, objective, name="identification_objective"):
-        ca.Callback.__init__(self)
-        self.objective = objective
-        self.k = objective.scale.size
         self._gradient = None
-        self.construct(name, {})
-
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.k, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, 1)
+        super().__init__(objective, name, [(objective.scale.size, 1)], [(1, 1)])
 
     def eval(self, arg):
-        return [ca.DM(self.objective.value(np.asarray(arg[0], dtype=float).ravel()))]
+        return [ca.DM(self.objective.value(self._x(arg)))]
 
     def has_jacobian(self):
         return True
@@ -340,34 +344,16 @@ class ObjectiveCallback(ca.Callback):
         return self._gradient
 
 
-class HessianCallback(ca.Callback):
+class HessianCallback(_Callback):
     """IPOPT's ``hess_lag``: ``(x, p, lam_f, lam_g) -> triu(lam_f H)`` with the Gauss-Newton ``H``."""
 
     def __init__(self, objective, name="identification_hessian"):
-        ca.Callback.__init__(self)
-        self.objective = objective
-        self.k = objective.scale.size
-        self.construct(name, {})
-
-    def get_n_in(self):
-        return 4
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ("x", "p", "lam_f", "lam_g")[i]
-
-    def get_name_out(self, i):
-        return "triu_hess_gamma_x_x"
-
-    def get_sparsity_in(self, i):
-        return (ca.Sparsity.dense(self.k, 1), ca.Sparsity.dense(0, 1), ca.Sparsity.dense(1, 1),
-                ca.Sparsity.dense(0, 1))[i]
+        k = objective.scale.size
+        super().__init__(objective, name, [(k, 1), (0, 1), (1, 1), (0, 1)], [(k, k)],
+                         ("x", "p", "lam_f", "lam_g"), ("triu_hess_gamma_x_x",))
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.upper(self.k)
+        return ca.Sparsity.upper(self.objective.scale.size)
 
     def eval(self, arg):
-        _, _, H = self.objective.derivatives(np.asarray(arg[0], dtype=float).ravel())
-        return [ca.triu(ca.DM(float(arg[2]) * H))]
+        return [ca.triu(ca.DM(float(arg[2]) * self.objective.derivatives(self._x(arg))[2]))]
