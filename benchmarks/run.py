@@ -662,8 +662,6 @@ def _identified_errors(folder):
 def task_identification_scale(ctx):
     """``invcal identify puma560`` (default options) on ``invcal simulate --points random:N`` data: wall time and
     peak memory of the command, the batched engine against the graph engine with IPOPT as it was."""
-    import json as _json
-
     rows = []
     sizes = SCALE_POSES["quick" if ctx.quick else "full"]
     with tempfile.TemporaryDirectory() as work:
@@ -683,7 +681,7 @@ def task_identification_scale(ctx):
                 out = Path(work) / f"{engine}{N}"
                 args = ["identify", "puma560", str(data), "--out", str(out)]
                 code, seconds, peak_mb, err = _run_measured((["--graph-today"] if engine != "batched" else []) + args)
-                summary = _json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+                summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
                 ok = code == 0 and summary.get("success") is True
                 results[engine] = _identified_errors(out) if ok else None
                 note = (f"{seconds:.2f} s wall, peak {peak_mb:.0f} MB; {summary.get('status', err.strip()[-200:])}, "

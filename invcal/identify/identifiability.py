@@ -149,9 +149,9 @@ def measured_factor(robot, q, weights_diag, frames=False, marker=None, free=None
             A = A * np.repeat(np.sqrt(np.asarray(row_weights, float)[part]), m)[:, None]
         R = np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r")
     p = len(robot.error_names(frames)) if free is None else int(np.sum(free))
-    if R is None or R.shape[0] < p:  # fewer rows than parameters: zero rows, so the SVD still has p values
-        R = np.vstack([np.zeros((0, p)) if R is None else R, np.zeros((p - (0 if R is None else R.shape[0]), p))])
-    return R
+    R = np.zeros((0, p)) if R is None else R
+    # fewer rows than parameters: zero rows below, so the SVD still has p values (zeros among them)
+    return np.vstack([R, np.zeros((p - R.shape[0], p))]) if R.shape[0] < p else R
 
 
 @dataclass(frozen=True)

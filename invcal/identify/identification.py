@@ -413,7 +413,6 @@ class _BatchedProblem:
                  noise_mm=None, loss="l2", loss_scale_mm=None):
         self.free = free
         self.scale = parameter_scales(model, frames)[free]
-        self.regressor_scale = np.zeros(0)
         prior_diag = _prior_diagonal(free, prior_sd, noise_mm, q.shape[0])
         self.objective = BatchedObjective(model, q, T, w, free, self.scale, frames, position_only, marker,
                                           prior_diag, loss, loss_scale_mm)
@@ -464,7 +463,7 @@ def _result(method, model, meas, w, free, delta, success, status, iterations, se
                                 message, extra, frame, info)
 
 
-def _checked(result, q, w, frames, marker=None, columns=None):
+def _checked(result, q, w, frames, marker=None, columns=None, factor=None):
     """Refuse a solution along which the chosen free parameters are not identifiable.
 
     A given free set may be rank deficient at the start (all 24 D-H errors of
@@ -475,9 +474,14 @@ def _checked(result, q, w, frames, marker=None, columns=None):
     The free set's condition number there goes to ``extra["condition_number"]``.
     ``columns`` (measured rows, k): the joint regressors' weighted columns
     (:func:`regressor_columns`), judged together with the free errors.
+    ``factor``: :func:`~invcal.identify.identifiability.measured_factor` of the
+    free errors at ``result.robot``, if already computed.
     """
     try:
-        if columns is None:
+        if columns is None and factor is not None:
+            names = [nm for nm, f in zip(result.model.error_names(frames), result.free) if f]
+            info = analyse(factor, names, q.shape[0])  # what identifiability() computes, from the same factor
+        elif columns is None:
             info = identifiability(result.robot, q, w, result.free, frames, marker)
         else:
             names = [nm for nm, f in zip(result.model.error_names(frames), result.free) if f]
@@ -1012,9 +1016,12 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         columns = regressor_columns(result.robot, q_used, regressors, w, frames)
     # the data must determine the free set at the solution, prior or not: a prior steadies what they determine
     # poorly, it never stands in for measurements that cannot tell parameters apart
-    result = _checked(result, q_used, w, frames, marker, columns)
+    # one factor of the free errors at the solution, for the check and (all rows weighing 1) the posterior
+    factor = None if columns is not None else measured_factor(result.robot, q_used, w, frames, marker, result.free)
+    result = _checked(result, q_used, w, frames, marker, columns, factor)
     row_weights = _row_weights(result.residuals, w, loss, scale)
-    result.extra["posterior"] = posterior(result, q_used, w, frames, marker, used_sd, noise, row_weights, columns)
+    result.extra["posterior"] = posterior(result, q_used, w, frames, marker, used_sd, noise, row_weights, columns,
+                                          factor if np.all(row_weights == 1) else None)
     if regressors is not None:
         sd = result.extra["posterior"]["sd"]
         result.regressor_sd = np.array([sd.get(nm, np.nan) for nm in result.regressor_names])
@@ -1116,7 +1123,7 @@ def _weighted_jacobian(robot, q, w, frames, marker, free):
     return measured_stack(robot, q, w, frames, marker, free)
 
 
-def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None, columns=None) -> dict:
+def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None, columns=None, factor=None) -> dict:
     """Standard deviations and strong correlations of the free errors (posterior covariance, Gauss-Newton).
 
     ``C = σ² (Jᵀ J + σ² Λ)⁻¹`` at the identified model, ``J`` the weighted
@@ -1126,14 +1133,16 @@ def posterior(result, q, w, frames, marker, prior_sd, noise_mm, row_weights=None
     residual RMS per coordinate over the degrees of freedom left). With
     ``columns`` (measured rows, k; :func:`regressor_columns`) the joint
     regressors' parameters ``result.regressor_names`` join the free errors
-    (no prior on them); ``q`` is then the joints used, ``q + R p``.
+    (no prior on them); ``q`` is then the joints used, ``q + R p``. ``factor``:
+    :func:`~invcal.identify.identifiability.measured_factor` of the free errors
+    at ``result.robot`` with these row weights, if already computed.
     """
     free = result.free
     names = [nm for nm, f in zip(result.model.error_names(frames), free) if f]
     used = w > 0
     root = np.sqrt(np.ones(len(result.residuals)) if row_weights is None else np.asarray(row_weights, float))
     if columns is None:  # Rᵀ R = Jᵀ J of the weighted rows: the same numbers from p rows
-        A = measured_factor(result.robot, q, w, frames, marker, free, root**2)
+        A = measured_factor(result.robot, q, w, frames, marker, free, row_weights) if factor is None else factor
     else:
         A = np.hstack([_weighted_jacobian(result.robot, q, w, frames, marker, free), columns])
         names = names + list(result.regressor_names)
@@ -1241,7 +1250,6 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
                        f"(<= {BFGS_PRECISION_STEP:g}), gradient {gradient:.2g}")
         test = (f"BFGS: gradient inf-norm of the mean-square objective at most {tol:g}" if res.success else
                 f"BFGS: {message}" if success else f"BFGS stopped without converging: {message}")
-        _raise_callback_failure(problem)
         return {"x": res.x, "success": success, "status": message, "iterations": int(res.nit), "seconds": seconds,
                 "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step,
                           "stopping": {"test": test, "tol": float(tol), "status": message,
