@@ -472,47 +472,52 @@ def _factors(M_i):
     return np.swapaxes(vecs * np.sqrt(evals)[:, None, :], 1, 2), rank
 
 
-def _swap_values(F, sel_mask, selected, M, criterion, R, base_value, columns=None):
-    """``(N, len(columns))`` criterion after swapping selected pose ``selected[c]`` for candidate ``i`` (row).
+def _swap_state(F, M, criterion, R):
+    """What the swap scores of one information ``M`` (positive definite) share, for :func:`_swap_values`.
 
-    ``columns``: the positions ``c`` in ``selected`` to score (default all).
-
-    Rank updates on ``M`` (current information, positive definite): with
-    ``U = [F_iᵀ F_jᵀ]``, ``S = diag(I, -I)``, ``D = S + Uᵀ M⁻¹ U``:
-    ``det M' = det M · det(S D)`` and ``M'⁻¹ = M⁻¹ - Z D⁻¹ Zᵀ``, ``Z = M⁻¹ U``.
-    Selected candidates (rows) and singular results come out ``-inf``.
+    Rank updates on ``M``: with ``U = [F_iᵀ F_jᵀ]``, ``S = diag(I, -I)``, ``D = S + Uᵀ M⁻¹ U``:
+    ``det M' = det M · det(S D)`` and ``M'⁻¹ = M⁻¹ - Z D⁻¹ Zᵀ``, ``Z = M⁻¹ U``. Returns
+    ``(Z, A, RZ, E_ii)``: ``M⁻¹ F_iᵀ``, ``F_i M⁻¹ F_iᵀ`` and (A and I criteria) ``R M⁻¹ F_iᵀ``,
+    ``F_i M⁻¹ R M⁻¹ F_iᵀ``, every candidate ``i``.
     """
-    N, r, p = F.shape
-    Minv = np.linalg.inv(M)
-    FM = F @ Minv  # (N, r, p) = F_i M⁻¹ (matmul, not einsum: BLAS)
+    FM = F @ np.linalg.inv(M)  # (N, r, p) = F_i M⁻¹ (matmul, not einsum: BLAS)
     Z = np.swapaxes(FM, 1, 2)  # (N, p, r) = M⁻¹ F_iᵀ
     A = FM @ np.swapaxes(F, 1, 2)  # F_i M⁻¹ F_iᵀ
-    if criterion != "D":
-        RZ = R @ Z
-        E_ii = FM @ RZ
+    if criterion == "D":
+        return Z, A, None, None
+    RZ = R @ Z
+    return Z, A, RZ, FM @ RZ
+
+
+def _swap_values(F, sel_mask, state, criterion, base_value, j):
+    """``(N,)`` criterion after swapping the selected pose ``j`` for candidate ``i`` (row).
+
+    ``state``: :func:`_swap_state` of the current information. Selected
+    candidates (rows) and singular results come out ``-inf``.
+    """
+    N, r, p = F.shape
+    Z, A, RZ, E_ii = state
     eye = np.eye(r)
-    columns = range(len(selected)) if columns is None else columns
-    out = np.full((N, len(columns)), -np.inf)
+    out = np.full(N, -np.inf)
     cand = np.flatnonzero(~sel_mask)
-    for col, j in enumerate(np.asarray(selected)[list(columns)]):
-        C = F[cand] @ Z[j]  # F_i M⁻¹ F_jᵀ
-        top = np.concatenate([eye + A[cand], C], axis=2)
-        bottom = np.concatenate([-np.swapaxes(C, 1, 2), np.broadcast_to(eye - A[j], C.shape)], axis=2)
-        SD = np.concatenate([top, bottom], axis=1)  # S D: det M' / det M
-        sign, logdet = np.linalg.slogdet(SD)
-        ok = (sign > 0) & np.isfinite(logdet)
-        if criterion == "D":
-            out[cand, col] = np.where(ok, base_value + logdet, -np.inf)
-            continue
-        D = SD.copy()
-        D[:, r:, :] *= -1.0
-        D[~ok] = np.eye(2 * r)
-        E_ij = np.swapaxes(RZ[cand], 1, 2) @ Z[j]
-        E = np.concatenate([np.concatenate([E_ii[cand], E_ij], axis=2),
-                            np.concatenate([np.swapaxes(E_ij, 1, 2),
-                                            np.broadcast_to(E_ii[j], E_ij.shape)], axis=2)], axis=1)
-        delta = np.trace(np.linalg.solve(D, E), axis1=1, axis2=2)
-        out[cand, col] = np.where(ok, base_value + delta, -np.inf)  # -tr(R M'⁻¹) = -tr(R M⁻¹) + tr(D⁻¹ E)
+    C = F[cand] @ Z[j]  # F_i M⁻¹ F_jᵀ
+    top = np.concatenate([eye + A[cand], C], axis=2)
+    bottom = np.concatenate([-np.swapaxes(C, 1, 2), np.broadcast_to(eye - A[j], C.shape)], axis=2)
+    SD = np.concatenate([top, bottom], axis=1)  # S D: det M' / det M
+    sign, logdet = np.linalg.slogdet(SD)
+    ok = (sign > 0) & np.isfinite(logdet)
+    if criterion == "D":
+        out[cand] = np.where(ok, base_value + logdet, -np.inf)
+        return out
+    D = SD.copy()
+    D[:, r:, :] *= -1.0
+    D[~ok] = np.eye(2 * r)
+    E_ij = np.swapaxes(RZ[cand], 1, 2) @ Z[j]
+    E = np.concatenate([np.concatenate([E_ii[cand], E_ij], axis=2),
+                        np.concatenate([np.swapaxes(E_ij, 1, 2),
+                                        np.broadcast_to(E_ii[j], E_ij.shape)], axis=2)], axis=1)
+    delta = np.trace(np.linalg.solve(D, E), axis1=1, axis2=2)
+    out[cand] = np.where(ok, base_value + delta, -np.inf)  # -tr(R M'⁻¹) = -tr(R M⁻¹) + tr(D⁻¹ E)
     return out
 
 
@@ -593,14 +598,17 @@ def exact_design(M_i, k, criterion="D", R=None, prior=None, relaxed=None, max_sw
     while sweeps < max_sweeps:
         sweeps += 1
         swapped = False
+        state = None  # the current information's shared rank-update terms, made again after each swap
         for col in range(k):  # modified Fedorov: each selected pose in turn, swapped at once if that helps
-            M = info(selected)
-            if not np.isfinite(value):  # a singular start: score the swaps on a slightly regularised M
-                ridge = 1e-9 * max(np.trace(M) / p, 1e-300)
-            base = criterion_value(M + ridge * np.eye(p), criterion, R)
-            mask = np.zeros(N, bool)
-            mask[selected] = True
-            scores = _swap_values(F, mask, selected, M + ridge * np.eye(p), criterion, R, base, columns=[col])[:, 0]
+            if state is None:
+                M = info(selected)
+                if not np.isfinite(value):  # a singular start: score the swaps on a slightly regularised M
+                    ridge = 1e-9 * max(np.trace(M) / p, 1e-300)
+                base = criterion_value(M + ridge * np.eye(p), criterion, R)
+                mask = np.zeros(N, bool)
+                mask[selected] = True
+                state = _swap_state(F, M + ridge * np.eye(p), criterion, R)
+            scores = _swap_values(F, mask, state, criterion, base, selected[col])
             i = int(np.argmax(scores))
             if not scores[i] > base + SWAP_RTOL * max(1.0, abs(base)):
                 continue
@@ -609,8 +617,8 @@ def exact_design(M_i, k, criterion="D", R=None, prior=None, relaxed=None, max_sw
             new = criterion_value(info(trial), criterion, R)
             if not (new > value or (not np.isfinite(value) and ridge > 0)):
                 continue  # the update's predicted gain did not survive exact recomputation
-            assert new >= value, "the exchange lowered the criterion"
             selected, value = trial, new
+            state = None
             swaps += 1
             swapped = True
             history.append(value)
