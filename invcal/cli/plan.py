@@ -178,8 +178,17 @@ def _sd_table(names, plan_sd, random_sd, k):
 
 def _cmd_plan(args) -> int:
     from ..fileio import atomic_write_text, rows_to_csv
-    from ..identify.design import exact_design, information_matrices, region_jacobians
-    from ..identify.identifiability import parameter_scales, select_free
+    from ..identify.design import (
+        exact_design,
+        information_matrices,
+        region_jacobians,
+        region_weight,
+    )
+    from ..identify.identifiability import (
+        measurable_errors,
+        parameter_scales,
+        select_free,
+    )
     from ..identify.identification import PoseWeights
     from ..measure.measurements import joint_column_names
     from ..provenance import run_record, write_json
@@ -211,9 +220,7 @@ def _cmd_plan(args) -> int:
     chosen = free_choice(args.free, names)
     prior_sd = prior_choice(args, names) if (args.prior is not None or args.prior_mm is not None
                                              or args.prior_deg is not None) else None
-    allowed = np.ones(len(names), bool)
-    if args.instrument == "tracker":  # as invcal identify: the tool point's rotation moves no point
-        allowed[model.n_kinematic + 9: model.n_kinematic + 12] = False
+    allowed = measurable_errors(model, True, tool_point=args.instrument == "tracker")  # as invcal identify
     selection = select_free(model, q, w, frames=True, allowed=allowed)
     free = selection.free.copy()
     if chosen is not None:
@@ -234,7 +241,7 @@ def _cmd_plan(args) -> int:
           f"{args.criterion}, solver {args.solver} ...", file=sys.stderr, flush=True)
     Ms = information_matrices(model, q, w, frames=True, free=free)
     H = region_jacobians(model, region, frames=True, free=free)  # unit-free: δ = S x
-    R = np.einsum("nij,nik->jk", H, H) / len(H) if args.criterion == "I" else None
+    R = region_weight(H) if args.criterion == "I" else None
     # the design's information per pose is M_i / σ²; K poses and a prior: K Σ w_i M_i / σ² + P
     prior_design = None if prior_precision is None else prior_precision * noise**2 / args.poses
     try:

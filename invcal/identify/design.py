@@ -122,7 +122,11 @@ def region_matrix(robot, q, frames=False, free=None, marker=None) -> np.ndarray:
     -------
     ndarray, shape (p, p)
     """
-    H = region_jacobians(robot, q, frames, free, marker)
+    return region_weight(region_jacobians(robot, q, frames, free, marker))
+
+
+def region_weight(H) -> np.ndarray:
+    """``(p, p)`` ``mean_n H_nᵀ H_n`` of :func:`region_jacobians` ``H`` ``(N, 3, p)``: :func:`region_matrix`."""
     return np.einsum("nij,nik->jk", H, H) / len(H)
 
 

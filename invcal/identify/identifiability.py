@@ -79,6 +79,19 @@ def parameter_scales(robot, frames=False) -> np.ndarray:
     return np.where(robot.error_is_length(frames), LENGTH_SCALE_MM, ANGLE_SCALE_RAD)
 
 
+def measurable_errors(robot, frames=False, tool_point=False, markers=False) -> np.ndarray:
+    """Bool over ``robot.error_names(frames)``: the errors a measurement can move at all.
+
+    All of them, except, with ``frames`` and a measured tool *point* (no
+    markers), the tool's three rotation errors: a point has no orientation.
+    """
+    allowed = np.ones(len(robot.error_names(frames)), dtype=bool)
+    if frames and tool_point and not markers:
+        m = robot.n_kinematic
+        allowed[m + 9 : m + 12] = False
+    return allowed
+
+
 def weighted_stack(robot, q, weights_diag, frames=False, marker=None) -> np.ndarray:
     """``(6 M, p)`` stack of ``Q^(1/2) G(q_l)`` over the rows of ``q`` ``(M, n)``.
 

@@ -78,6 +78,7 @@ from .identifiability import (
     RANK_TOL,
     analyse,
     identifiability,
+    measurable_errors,
     measured_factor,
     measured_stack,
     parameter_scales,
@@ -829,14 +830,11 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     w = weights.diagonal().copy()
     if position_only:
         w[3:] = 0.0
-    n_dh = model.n_kinematic
     M = q.shape[0]
     per, kind = (3, "positions") if position_only else (6, "poses")
     extra = {"position_only": position_only, "tool": tool if frames else None, "loss": loss, "hessian": hessian,
              "engine": "batched" if batched else "graph"}
-    allowed = np.ones(len(model.error_names(frames)), dtype=bool)
-    if frames and tool == "point" and marker is None:
-        allowed[n_dh + 9 : n_dh + 12] = False  # the tool's rotation moves no point
+    allowed = measurable_errors(model, frames, tool_point=tool == "point", markers=marker is not None)
     if choose is not None:
         choose = np.asarray(choose, dtype=bool)
         if choose.shape != allowed.shape:
