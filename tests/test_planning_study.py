@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from invcal.study import planning, report
+from invcal.study.stats import paired
 
 
 def test_reach_poses_recovers_a_power_law():
@@ -118,5 +119,14 @@ def test_report_numbers_are_computed_from_the_rows(quick):
         bound = d[(d.instrument == instrument) & (d.poses == 30)].iloc[0]
         assert f"a predicted RMS of {bound.relaxed_bound_rms_mm * 1e3:.2f} µm" in line
         ref = s[(s.instrument == instrument) & (s.design == "random") & (s.poses == 100)].predicted_rms_mm.iloc[0]
-        if bound.relaxed_bound_region_rms_mm > ref:
-            assert "**not met**" in line or "**met**" in line
+        # the one verdict these numbers give: met (the paired ratio's interval below 1), not met (the bound for
+        # any 30 poses above the 100 random ones' prediction), else not shown
+        high = paired(planned30.to_numpy(), random100.to_numpy())["ratio_high"]
+        if high < 1.0:
+            expected = "**met**"
+        elif bound.relaxation_status == "optimal" and bound.relaxed_bound_region_rms_mm > ref:
+            expected = "**not met**"
+        else:
+            expected = "**not shown**"
+        assert expected in line, (expected, line)
+        assert sum(word in line for word in ("**met**", "**not met**", "**not shown**")) == 1, line
