@@ -563,14 +563,20 @@ def task_tracker_convergence(ctx):
 
 
 def task_identification_jacobian(ctx):
-    """The identification residual and its Jacobian at 10,000 poses: the batched engine's numpy path
+    """The identification residual and its Jacobian at 10,000 poses, the batched engine's two paths: numpy
     (:func:`invcal.identify.least_squares.residual_jacobian`, the identification Jacobian and the error chart)
-    against the same residual differentiated by CasADi and compiled to C (a serial map over chunks, 2 threads)."""
-    import casadi as ca
-
+    and the same residual differentiated by CasADi and compiled to C
+    (:func:`invcal.identify.least_squares.rows_function`, a serial map over chunks, 2 threads); then the
+    objective's value, gradient and Gauss-Newton Hessian (:class:`~invcal.identify.least_squares.BatchedObjective`)
+    both ways."""
     from invcal import puma560
-    from invcal.identify.least_squares import residual_jacobian
-    from invcal.model import symbolic
+    from invcal.identify.identifiability import parameter_scales
+    from invcal.identify.least_squares import (
+        COMPILED_MIN_ROWS,
+        BatchedObjective,
+        residual_jacobian,
+        rows_function,
+    )
     from invcal.model.compiled import BatchedFunction
 
     N, repeats = ctx.size["fk_points"], ctx.size["repeats"]
@@ -587,27 +593,44 @@ def task_identification_jacobian(ctx):
         e, J = residual_jacobian(robot, q, T, frames=True)
         return e, (J.reshape(-1, p) @ model.error_chart(d0, True)).reshape(N, 6, p)
 
-    qs, Ts, dks = ca.SX.sym("q", model.n), ca.SX.sym("T", 4, 4), ca.SX.sym("dk", p)
-    e = symbolic.pose_error(Ts, model.casadi_fk(True)(qs, dks))
-    f = ca.Function("identification_rows", [qs, ca.vec(Ts), dks], [e, ca.densify(ca.jacobian(e, dks).T)])
-    batched = BatchedFunction(f)  # compiled (or loaded) here: the compile task reports its time
-    T_cols = np.ascontiguousarray(np.swapaxes(T, 1, 2).reshape(N, 16))  # CasADi's column-major 4 x 4
-    D = np.tile(d0, (N, 1))
+    batched = BatchedFunction(rows_function(model, frames=True))  # compiled (or loaded) here: see the compile task
+    T_rows = np.ascontiguousarray(T.reshape(N, 16))
+    D = np.broadcast_to(d0, (N, p))
 
     def compiled_path():
-        e, J = batched(q, T_cols, D)  # J.T column-major: J row-major
+        e, J = batched(q, T_rows, D)
         return e, J.reshape(N, 6, p)
 
     e_np, J_np = numpy_path()
     e_c, J_c = compiled_path()
     residual = max(np.abs(e_np - e_c).max(), np.abs(J_np - J_c).max())
     ours, theirs = interleaved_us([numpy_path, compiled_path], repeats, N)
-    kept = "numpy" if ours <= theirs else "compiled"
     how = ("CasADi C, " if batched.compiled else "NOT compiled (fallback), ") + f"{batched.threads} threads"
     rows = [row("identification_jacobian", "invcal_numpy", N, ours, np.abs(e_np).max(),
-                note=f"residual and Jacobian (6 x {p}) per pose; the batched identification engine uses this path"),
-            row("identification_jacobian", "casadi_ad_compiled", N, theirs, residual,
-                note=f"{how}; max difference from the numpy path {residual:.2g}; faster: {kept}")]
+                note=f"residual and Jacobian (6 x {p}) per pose; the batched engine's path below {COMPILED_MIN_ROWS} "
+                     "poses"),
+            row("identification_jacobian", "invcal_compiled", N, theirs, residual,
+                note=f"{how}; max difference from the numpy path {residual:.2g}; the batched engine's path from "
+                     f"{COMPILED_MIN_ROWS} poses")]
+    free = np.ones(p, dtype=bool)
+    scale = parameter_scales(model, True)
+    objectives = [BatchedObjective(model, q, T, np.ones(6), free, scale, True, compiled=c) for c in (False, True)]
+    x = d0 / scale
+    f_np, g_np, H_np = objectives[0].derivatives(x)
+    f_c, g_c, H_c = objectives[1].derivatives(x)
+    diff = max(abs(f_np - f_c) / abs(f_np), np.abs(g_np - g_c).max() / np.abs(g_np).max(),
+               np.abs(H_np - H_c).max() / np.abs(H_np).max())
+
+    def evaluate(objective):
+        objective._derivatives = (None, None)  # a fresh evaluation each call, not the cached one
+        return objective.derivatives(x)
+
+    t_np, t_c = interleaved_us([lambda: evaluate(objectives[0]), lambda: evaluate(objectives[1])], repeats, N)
+    rows += [row("identification_jacobian", "objective_numpy", N, t_np, 0.0,
+                 note="BatchedObjective.derivatives (value, gradient, Gauss-Newton Hessian), rows by numpy"),
+             row("identification_jacobian", "objective_compiled", N, t_c, 0.0,
+                 note=f"the same, rows by compiled C ({'in use' if objectives[1].compiled else 'NOT compiled'}); "
+                      f"largest relative difference of f, g, H from the numpy path {diff:.2g}")]
     return relate(rows, "invcal_numpy")
 
 
@@ -638,13 +661,14 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def _run_measured(cmd):
-    """Run ``python -c _MEASURED cmd...``; ``(returncode, wall s, peak resident memory MB, stderr)``."""
+def _run_measured(cmd, env=None):
+    """Run ``python -c _MEASURED cmd...`` (``env``: extra environment variables); ``(returncode, wall s, peak
+    resident memory MB, stderr)``."""
     with tempfile.TemporaryDirectory() as folder:
         peak = Path(folder) / "hwm_kb"
         t0 = time.perf_counter()
         done = subprocess.run([sys.executable, "-c", _MEASURED, *cmd], capture_output=True, text=True,
-                              env={**os.environ, "INVCAL_BENCH_HWM": str(peak)})
+                              env={**os.environ, **(env or {}), "INVCAL_BENCH_HWM": str(peak)})
         seconds = time.perf_counter() - t0
         peak_mb = float(peak.read_text()) / 1024.0 if peak.exists() else float("nan")
     return done.returncode, seconds, peak_mb, done.stderr
@@ -661,9 +685,16 @@ def _identified_errors(folder):
 
 def task_identification_scale(ctx):
     """``invcal identify puma560`` (default options) on ``invcal simulate --points random:N`` data: wall time and
-    peak memory of the command, the batched engine against the graph engine with IPOPT as it was."""
+    peak memory of the command, the batched engine against the graph engine with IPOPT as it was.
+
+    From :data:`invcal.identify.least_squares.COMPILED_MIN_ROWS` poses on the batched engine evaluates the rows
+    by compiled C: the first such size is run once untimed before (the compilation of a first run, reported in
+    its note, never in the timed run), and the largest once more with compilation off (``batched_numpy``)."""
+    from invcal.identify.least_squares import COMPILED_MIN_ROWS
+
     rows = []
     sizes = SCALE_POSES["quick" if ctx.quick else "full"]
+    warmed = False
     with tempfile.TemporaryDirectory() as work:
         for N in sizes:
             data = Path(work) / f"random{N}.csv"
@@ -672,7 +703,18 @@ def task_identification_scale(ctx):
             if done.returncode != 0:
                 raise RuntimeError(f"invcal simulate failed:\n{done.stderr[-2000:]}")
             results = {}
-            for engine in ("batched", "graph_today"):
+            first_run = ""
+            if N >= COMPILED_MIN_ROWS and not warmed:
+                out = Path(work) / f"warmup{N}"
+                code, seconds, _, err = _run_measured(["identify", "puma560", str(data), "--out", str(out)])
+                if code != 0:
+                    raise RuntimeError(f"invcal identify (first run) failed:\n{err[-2000:]}")
+                first_run = f"; an untimed first run before, compiling the rows' C into the cache: {seconds:.2f} s"
+                warmed = True
+            start = len(rows)
+            engines = ("batched", "graph_today") + (("batched_numpy",) if N == sizes[-1] and N >= COMPILED_MIN_ROWS
+                                                    else ())
+            for engine in engines:
                 if engine == "graph_today" and N > SCALE_GRAPH_MAX:
                     rows.append(row("identification_scale", f"graph_today_{N}", N, np.nan, np.nan,
                                     note=f"not run: above {SCALE_GRAPH_MAX} poses (its time and memory grow "
@@ -680,7 +722,8 @@ def task_identification_scale(ctx):
                     continue
                 out = Path(work) / f"{engine}{N}"
                 args = ["identify", "puma560", str(data), "--out", str(out)]
-                code, seconds, peak_mb, err = _run_measured((["--graph-today"] if engine != "batched" else []) + args)
+                code, seconds, peak_mb, err = _run_measured((["--graph-today"] if engine == "graph_today" else []) + args,
+                                                            {"INVCAL_COMPILE": "0"} if engine == "batched_numpy" else None)
                 summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
                 ok = code == 0 and summary.get("success") is True
                 results[engine] = _identified_errors(out) if ok else None
@@ -688,22 +731,33 @@ def task_identification_scale(ctx):
                         f"{summary.get('iterations', '?')} IPOPT iterations, solve {summary.get('seconds', np.nan):.2f} s; "
                         f"exit {code}")
                 extra = {"iterations": summary.get("iterations", ""), "note": note}
+                if engine == "batched_numpy":
+                    extra["note"] += "; compilation off (INVCAL_COMPILE=0): the rows by numpy"
                 if engine == "batched":
+                    extra["note"] += (f"; rows by compiled C (from {COMPILED_MIN_ROWS} poses)" if N >= COMPILED_MIN_ROWS
+                                      else "; rows by numpy") + first_run
                     limit = {20000: 5.0, 100000: 20.0}.get(N)
                     extra["target"] = "success" + (f", <= {limit:g} s" if limit else "") + ", <= 2 GB"
                     extra["target_met"] = bool(ok and peak_mb <= 2048 and (limit is None or seconds <= limit))
                 rows.append(row("identification_scale", f"{engine}_{N}", N, 1e6 * seconds / N,
                                 summary.get("position_max_mm", np.nan), **extra))
+            mine = {r["method"]: r for r in rows[start:]}
+            batched, graph = mine[f"batched_{N}"], mine[f"graph_today_{N}"]
             if results.get("batched") and results.get("graph_today"):
                 a, b = results["batched"], results["graph_today"]
                 mm = max(abs(a[k] - b[k]) for k in a if k[2] == "mm")
                 rad = max(abs(a[k] - b[k]) for k in a if k[2] == "rad")
-                rows[-1]["note"] += f"; identified errors differ from the batched engine's by {mm:.2g} mm, {rad:.2g} rad"
-                rows[-2]["note"] += f"; vs graph: {mm:.2g} mm, {rad:.2g} rad"
-                rows[-2]["target_met"] = bool(rows[-2]["target_met"] and mm <= 1e-6 and rad <= 1e-9)
-                rows[-2]["target"] += ", same errors as graph to 1e-6 mm / 1e-9 rad"
-            # the batched row and the graph row (run or not): speedup = IPOPT as it was over the batched engine
-            rows[-2:] = relate(rows[-2:], f"graph_today_{N}" if N <= SCALE_GRAPH_MAX else f"batched_{N}")
+                graph["note"] += f"; identified errors differ from the batched engine's by {mm:.2g} mm, {rad:.2g} rad"
+                batched["note"] += f"; vs graph: {mm:.2g} mm, {rad:.2g} rad"
+                batched["target_met"] = bool(batched["target_met"] and mm <= 1e-6 and rad <= 1e-9)
+                batched["target"] += ", same errors as graph to 1e-6 mm / 1e-9 rad"
+            if results.get("batched") and results.get("batched_numpy"):
+                a, b = results["batched"], results["batched_numpy"]
+                mine[f"batched_numpy_{N}"]["note"] += (
+                    f"; identified errors differ from the compiled rows' by {max(abs(a[k] - b[k]) for k in a if k[2] == 'mm'):.2g} mm, "
+                    f"{max(abs(a[k] - b[k]) for k in a if k[2] == 'rad'):.2g} rad")
+            # speedup = IPOPT as it was over each row, where it ran; else over the batched engine
+            rows[start:] = relate(rows[start:], f"graph_today_{N}" if N <= SCALE_GRAPH_MAX else f"batched_{N}")
     return rows
 
 

@@ -1,6 +1,7 @@
 """Compiled CasADi functions (:mod:`invcal.model.compiled`) against their references.
 
 * the compiled kinematics against the numpy ``fk_jacobian``, over whole and padded chunks and threads;
+* the vector cosine and sine the compiled kinematics take their inputs from, against numpy's;
 * the compiled Newton inverse against ``solve_pose``, with its hand-over to ``solve_pose``;
 * compilation off (``INVCAL_COMPILE=0``): the very function given, the same numbers;
 * the on-disk cache: compiled once, then loaded without the compiler; keyed by expression, CasADi
@@ -32,7 +33,12 @@ from invcal.compensate.realtime import RealtimeCompensator
 from invcal.compensate.solvers import solve_pose
 from invcal.measure.area import CalibrationArea
 from invcal.model import compiled
-from invcal.model.compiled import BatchedFunction, compile_function, function_key
+from invcal.model.compiled import (
+    BatchedFunction,
+    compile_function,
+    cos_sin,
+    function_key,
+)
 from invcal.model.compiled_kinematics import CompiledKinematics, fk_jacobian_function
 from invcal.model.puma560 import puma560_actual
 
@@ -160,6 +166,77 @@ def test_batched_function_refuses_a_wrong_number_of_inputs():
         batched(x)
     with pytest.raises(ValueError):
         batched(x, y, y)
+
+
+#: The vector cosine and sine's error bound, 4 ulp (glibc's for libmvec), in absolute terms for values of
+#: magnitude at most 1: 4 x 2.2e-16.
+VECTOR_TRIG_ATOL = 4 * np.finfo(float).eps
+
+
+def vector_trig_available():
+    return compiled._cos_sin_kernel() is not None
+
+
+@needs_compiler
+@pytest.mark.parametrize("size", [0, 1, 3, 4, 5, 4001])
+def test_vector_cosine_and_sine_are_numpys_to_four_ulp(rng, size):
+    """Whole blocks of 4 by the vector functions, the rest (``size % 4``) by the scalar ones: every size."""
+    if not vector_trig_available():
+        pytest.skip("no AVX2 or no libmvec: cos_sin is numpy's")
+    x = rng.uniform(-10.0, 10.0, size)
+    c, s = cos_sin(x)
+    assert c.shape == s.shape == x.shape
+    np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=VECTOR_TRIG_ATOL)
+    np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=VECTOR_TRIG_ATOL)
+    # into given arrays, any shape of the same size
+    x2 = x.reshape(-1, 1)
+    out = (np.empty(size), np.empty(size))
+    c2, s2 = cos_sin(x2, *out)
+    assert c2.shape == x2.shape
+    np.testing.assert_array_equal(out[0], c)
+    np.testing.assert_array_equal(out[1], s)
+
+
+@needs_compiler
+def test_vector_cosine_and_sine_of_nan_and_inf_are_nan():
+    if not vector_trig_available():
+        pytest.skip("no AVX2 or no libmvec: cos_sin is numpy's")
+    x = np.array([np.nan, np.inf, -np.inf, 0.0, np.nan, 1.0, np.inf, np.nan, 2.0])  # both in blocks and the tail
+    c, s = cos_sin(x)
+    bad = ~np.isfinite(x)
+    assert np.isnan(c[bad]).all() and np.isnan(s[bad]).all()
+    np.testing.assert_allclose(c[~bad], np.cos(x[~bad]), rtol=0, atol=VECTOR_TRIG_ATOL)
+
+
+def test_cosine_and_sine_with_compilation_off_are_numpys_exactly(monkeypatch, rng):
+    monkeypatch.setenv(compiled.SWITCH, "0")
+    x = rng.uniform(-4.0, 4.0, (7, 6))
+    c, s = cos_sin(x)
+    np.testing.assert_array_equal(c, np.cos(x))
+    np.testing.assert_array_equal(s, np.sin(x))
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        cos_sin(x, np.empty(41), np.empty(42))
+
+
+@needs_compiler
+def test_compiled_kinematics_with_joint_offsets_frames_and_hayati_equal_the_numpy_engine(rng):
+    """The compiled chain takes the joints' cosines and sines and adds the links' offsets by angle addition:
+    a robot with nonzero offsets on every joint, a Hayati β, a base and a tool."""
+    base = puma560()
+    offsets = rng.uniform(-np.pi, np.pi, base.n)
+    robot = type(base)(base.a, base.d, base.alpha, offsets).with_hayati()
+    frame = np.eye(4)
+    frame[:3, 3] = [100.0, -50.0, 300.0]
+    frame[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    robot = robot.with_errors(rng.normal(0.0, 1e-3, len(robot.error_names())))
+    tool = np.eye(4)
+    tool[:3, 3] = [0.0, 20.0, 150.0]
+    robot = robot.with_frames(frame, tool)
+    assert np.abs(robot.theta_offset).min() > 0 and robot.hayati.any()
+    engine = CompiledKinematics(robot, chunk=100)
+    assert engine.compiled
+    q = rng.uniform(-np.pi, np.pi, (437, 6))
+    assert_kinematics_close(*engine.fk_jacobian(q), *robot.fk_jacobian(q))
 
 
 # --------------------------------------------------------------------------- 2. inverse

@@ -14,6 +14,7 @@ From the bottom up:
 6. More data never turns success into failure (the CLI's defaults at 120, 2000 and 6000 poses); chunking the
    rows does not change the result.
 7. A solve that did not converge is not reported as a success.
+8. The rows by compiled C (:func:`rows_function`) against the numpy rows: the objective and ``identify``.
 
 Every numerical tolerance says where it comes from (finite-difference step, truncation and rounding orders).
 Lengths mm, angles rad.
@@ -42,7 +43,7 @@ from invcal.identify.least_squares import BatchedObjective, residual_jacobian
 from invcal.measure.area import CalibrationArea
 from invcal.measure.datasets import simulate_dataset
 from invcal.measure.simulation import SimulationConfig, tracker_setup
-from invcal.model import symbolic
+from invcal.model import compiled, symbolic
 from invcal.model.chain import SerialChain, placement_from_xyz_rpy
 from invcal.model.pose import pose_error
 from invcal.model.robot import perturbation
@@ -751,3 +752,96 @@ def test_acceptable_level_is_not_convergence():
     assert stopping["dual_infeasibility"] == 3e-7 and stopping["tol"] == 1e-10
     converged = _stopping(dict(stats, return_status="Solve_Succeeded"), 1e-10)
     assert converged["test"].startswith("IPOPT's convergence test")
+
+
+# ------------------------------------------------------------------- 8. the rows by compiled C against numpy
+
+needs_compiler = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler ($CC or cc)")
+COMPILED_CASES = ["dh-cmm", "dh-tracker", "chain-cmm", "chain-tracker"]
+
+
+def compiled_case(kind, seed, N=300):
+    """``(model, q, T, w, free, position_only)`` as :func:`objective_case`, without markers (the compiled rows'
+    domain); ``chain-*`` the Puma's geometry as a chain with a prismatic third joint, a base and a tool."""
+    if kind.startswith("dh"):
+        model, q, T, w, free, position_only, marker, _ = objective_case(kind, seed, N)
+        assert marker is None
+        return model, q, T, w, free, position_only
+    rng = np.random.default_rng(seed)
+    model = MODELS["chain"]()
+    position_only = kind.endswith("tracker")
+    q = draw_q(rng, model, N)
+    T = model.with_errors(draw_errors(rng, model, mm=0.2, rad=5e-4)).fk(q)
+    T[:, :3, 3] += rng.normal(0.0, 0.01, (N, 3))
+    w = PoseWeights().diagonal()
+    allowed = np.ones(len(model.error_names(True)), dtype=bool)
+    if position_only:
+        T[:, :3, :3] = np.nan
+        w[3:] = 0.0
+    free = select_free(model, q, w, True, allowed).free
+    return model, q, T, w, free, position_only
+
+
+@needs_compiler
+@pytest.mark.parametrize("kind", COMPILED_CASES)
+@pytest.mark.parametrize("loss", ["l2", "cauchy"])
+def test_compiled_rows_give_the_numpy_rows_objective(kind, loss):
+    """:class:`BatchedObjective` with ``compiled=True`` (CasADi's derivative of the residual, compiled) and
+    ``compiled=False`` (numpy: identification Jacobian and chart): value, gradient and Gauss-Newton Hessian at
+    random ``x``. The same sums of the same exact quantities in different orders: ~1e-14 relative apart
+    (observed ≤ 1.3e-13); tolerance 1e-9 relative, as test 4."""
+    model, q, T, w, free, position_only = compiled_case(kind, 70 + COMPILED_CASES.index(kind))
+    scale = parameter_scales(model, True)[free]
+    prior = _prior_diagonal(free, prior_shape(model), NOISE_MM, q.shape[0])
+    loss_scale = None if loss == "l2" else 1.0
+    numpy_rows, compiled_rows = (BatchedObjective(model, q, T, w, free, scale, True, position_only, None, prior,
+                                                  loss, loss_scale, compiled=c) for c in (False, True))
+    assert not numpy_rows.compiled and compiled_rows.compiled
+    rng = np.random.default_rng(7)
+    for _ in range(2):
+        x = rng.normal(0.0, X_SD, scale.size)
+        f, g, H = numpy_rows.derivatives(x)
+        fc, gc, Hc = compiled_rows.derivatives(x)
+        assert fc == pytest.approx(f, rel=1e-9)
+        np.testing.assert_allclose(gc, g, rtol=0, atol=1e-9 * np.abs(g).max())
+        np.testing.assert_allclose(Hc, H, rtol=0, atol=1e-9 * np.abs(H).max())
+        x2 = x + 0.01
+        assert compiled_rows.value(x2) == pytest.approx(numpy_rows.value(x2), rel=1e-9)
+
+
+def test_compiled_rows_are_used_from_the_threshold_on_and_never_with_markers_or_compilation_off(monkeypatch):
+    """The default: numpy below :data:`least_squares.COMPILED_MIN_ROWS` rows, compiled C from it on (where a
+    compiler is), numpy with markers (the compiled rows have none) and with ``INVCAL_COMPILE=0``."""
+    model, q, T, w, free, position_only = compiled_case("dh-tracker", 3, N=40)
+    scale = parameter_scales(model, True)[free]
+    args = (model, q, T, w, free, scale, True, position_only)
+    assert not BatchedObjective(*args).compiled  # 40 rows
+    monkeypatch.setattr(least_squares, "COMPILED_MIN_ROWS", 40)
+    assert BatchedObjective(*args).compiled == (compiled.compiler() is not None)
+    monkeypatch.setenv(compiled.SWITCH, "0")
+    assert not BatchedObjective(*args).compiled
+    monkeypatch.delenv(compiled.SWITCH)
+    chain, qm, Tm, wm, freem, po, marker, _ = objective_case("chain-markers", 5, 40)
+    scalem = parameter_scales(chain, True)[freem]
+    assert not BatchedObjective(chain, qm, Tm, wm, freem, scalem, True, po, marker, compiled=True).compiled
+
+
+@needs_compiler
+@pytest.mark.parametrize("case", ["cmm-prior", "huber-outliers"])
+def test_identify_with_compiled_rows_gives_the_numpy_rows_errors(hayati, case, monkeypatch):
+    """``identify`` with the rows by compiled C (threshold lowered to the data's size) and by numpy: the same
+    identified errors to 1e-6 mm / 1e-9 rad, as the engines of test 5 (observed ≤ 1e-10 mm), and the result
+    says which rows it used."""
+    meas, options, _ = ENGINE_CASES[case](hayati)
+    numpy_result = identify(hayati, meas, frames=True, hessian="gauss-newton", **options)
+    monkeypatch.setattr(least_squares, "COMPILED_MIN_ROWS", 100)
+    compiled_result = identify(hayati, meas, frames=True, hessian="gauss-newton", **options)
+    assert numpy_result.extra["rows"] == "numpy" and compiled_result.extra["rows"] == "compiled C"
+    for result in (numpy_result, compiled_result):
+        assert result.success and result.status == "Solve_Succeeded"
+    np.testing.assert_array_equal(compiled_result.free, numpy_result.free)
+    length = hayati.error_is_length(True)
+    a = np.r_[compiled_result.delta.ravel(), compiled_result.frame_errors]
+    b = np.r_[numpy_result.delta.ravel(), numpy_result.frame_errors]
+    np.testing.assert_allclose(a[length], b[length], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a[~length], b[~length], rtol=0, atol=1e-9)

@@ -1229,6 +1229,7 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
         extra = {"stopping": _stopping(stats, tol)}
         if problem.engine == "batched":
             extra["evaluations"] = dict(problem.objective.evaluations)
+            extra["rows"] = "compiled C" if problem.objective.compiled else "numpy"
         return {"x": np.asarray(sol["x"], dtype=float).ravel(), "success": status == "Solve_Succeeded",
                 "status": status, "iterations": int(stats["iter_count"]), "seconds": seconds, "extra": extra}
     if method == "bfgs":

@@ -22,6 +22,13 @@ of the current model, mapped to the variables by the errors' chart
 right Jacobian; the tests hold it to finite differences and to the graph
 engine's CasADi derivatives.
 
+From :data:`COMPILED_MIN_ROWS` rows on (no markers), the residuals and their
+Jacobian come instead from the same residual written in CasADi and
+differentiated by it, compiled to C (:func:`rows_function`,
+:mod:`invcal.model.compiled`; about half the numpy path's time per row, and
+cached on disk after the first compilation); with compilation off or
+failing, the numpy path. Tests hold the two to each other.
+
 IPOPT reaches it through CasADi callbacks (:class:`ObjectiveCallback`):
 IPOPT stays the solver, CasADi its interface, and its stopping test is on
 the gradient of the mean, which does not grow with the data.
@@ -32,6 +39,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..model import compiled as compiled_c
+from ..model import symbolic
 from ..model.pose import pose_error
 from ..model.rotations import right_jacobian_inverse
 
@@ -44,6 +53,10 @@ LOSSES = ("l2", "huber", "cauchy")
 #: The Gauss-Newton Hessian of a robust row keeps at least this fraction of ``ρ'`` as curvature along the
 #: row's residual: the loss's own negative curvature (Cauchy) is added only down to ``(1 - this) ρ' JᵀJ`` there.
 ROBUST_CURVATURE_KEEP = 0.5
+#: From this many rows on the rows are evaluated by compiled C (:func:`rows_function`): below it the numpy
+#: path's total time is under a first compilation's (about 1 s for the Puma with frames); from the second run
+#: on the library is loaded from the cache in milliseconds.
+COMPILED_MIN_ROWS = 20_000
 
 
 def rho_expression(s, loss, scale_mm):
@@ -136,6 +149,48 @@ def residual_jacobian(robot, q, T, frames=False, marker=None, position_only=Fals
     return e, J
 
 
+def rows_function(model, frames=False, position_only=False, jacobian=True) -> ca.Function:
+    """One row's residual (and its derivative in the errors) as a CasADi function, for compiled evaluation.
+
+    The same residual as :func:`residual_jacobian`, written with the model's own CasADi chain
+    (``model.casadi_fk(frames)``, errors ``dk`` added to ``model``'s parameters) and differentiated by CasADi.
+
+    Parameters
+    ----------
+    model : DHRobot or SerialChain
+        The start model (no markers).
+    frames, position_only : bool
+        As :func:`residual_jacobian`.
+    jacobian : bool
+        Whether the function also returns the derivative.
+
+    Returns
+    -------
+    casadi.Function
+        ``(q (n,), measured, dk (p,)) -> e (m,) [, J (m * p,)]``: ``measured`` the end frame row-major
+        (16, mm) or the position (3, mm); ``e`` as :func:`residual_jacobian`; ``J`` ``∂e/∂dk`` as an
+        ``m x p`` matrix flattened row-wise.
+    """
+    q = ca.SX.sym("q", model.n)
+    dk = ca.SX.sym("dk", len(model.error_names(frames)))
+    T_model = model.casadi_fk(frames)(q, dk)
+    if isinstance(T_model, (tuple, list)):  # a chain: (end frame, points)
+        T_model = T_model[0]
+    if position_only:
+        measured = ca.SX.sym("p_measured", 3)
+        e = measured - T_model[:3, 3]
+    else:
+        measured = ca.SX.sym("T_measured", 16)
+        e = symbolic.pose_error(ca.reshape(measured, 4, 4).T, T_model)
+    outputs, names = [e], ["e"]
+    if jacobian:
+        outputs.append(ca.densify(ca.jacobian(e, dk).T))  # p x m column-major: m x p row-major
+        names.append("J_rowmajor")
+    kind = ("position" if position_only else "pose") + ("_frames" if frames else "")
+    return ca.Function(f"identification_{kind}_{'jacobian' if jacobian else 'residual'}", [q, measured, dk],
+                       outputs, ["q", "measured", "dk"], names)
+
+
 class BatchedObjective:
     """The identification objective, its gradient and Gauss-Newton Hessian at scaled free variables ``x``.
 
@@ -160,15 +215,20 @@ class BatchedObjective:
         :data:`LOSSES`.
     loss_scale_mm : float, optional
         The robust loss's scale.
+    compiled : bool, optional
+        Evaluate the rows by compiled C (:func:`rows_function`); default: from :data:`COMPILED_MIN_ROWS`
+        rows on, without markers, when compilation is on. Where it cannot compile, the numpy path.
 
     Attributes
     ----------
     evaluations : dict
         How many value-only and value-gradient-Hessian evaluations ran.
+    compiled : bool
+        Whether the rows run as compiled C.
     """
 
     def __init__(self, model, q, T, w, free, scale, frames=False, position_only=False, marker=None,
-                 prior_diag=None, loss="l2", loss_scale_mm=None):
+                 prior_diag=None, loss="l2", loss_scale_mm=None, compiled=None):
         self.model = model
         self.q = np.ascontiguousarray(q, dtype=float)
         self.T = np.asarray(T, dtype=float)
@@ -186,6 +246,17 @@ class BatchedObjective:
         self.failure = None  # the first exception raised inside an evaluation (for the caller to raise again)
         self._value = (None, None)
         self._derivatives = (None, None)
+        if compiled is None:
+            compiled = self.M >= COMPILED_MIN_ROWS and compiled_c.enabled()
+        self._functions = None
+        if compiled and self.marker is None:
+            functions = tuple(compiled_c.BatchedFunction(rows_function(model, frames, position_only, jac))
+                              for jac in (False, True))
+            if all(f.compiled for f in functions):  # a fallback (no compiler) would only be slower
+                self._functions = functions
+                self._measured = np.ascontiguousarray(
+                    self.T[:, :3, 3] if position_only else self.T.reshape(self.M, 16))
+        self.compiled = self._functions is not None
 
     def delta(self, x) -> np.ndarray:
         """``(p,)`` the full error vector of scaled free variables ``x``."""
@@ -206,10 +277,35 @@ class BatchedObjective:
     def _chunks(self):
         return [slice(start, min(start + CHUNK, self.M)) for start in range(0, self.M, CHUNK)]
 
-    def _rows(self, robot, part, jacobian):
+    def _point(self, dk, jacobian):
+        """What every chunk's rows at errors ``dk`` need: ``(dk, model, chart)``, the numpy path's model with
+        the errors folded in and, for the Jacobian, the chart ``∂ε/∂x`` ``(p, k)`` (``None`` when compiled)."""
+        if self._functions is not None:
+            return dk, None, None
+        chart = self.model.error_chart(dk, self.frames)[:, self.free] * self.scale if jacobian else None
+        return dk, self.model.with_errors(dk), chart
+
+    def _rows(self, point, part, jacobian):
+        """Weighted residuals ``(rows, m)`` of rows ``part`` at ``point`` (:meth:`_point`), and with
+        ``jacobian`` their Jacobian in the variables ``(rows, m, k)``, unweighted."""
+        dk, robot, chart = point
+        if self._functions is not None:
+            rows = self.q[part].shape[0]
+            D = np.broadcast_to(dk, (rows, dk.size))
+            if not jacobian:
+                (e,) = self._functions[0](self.q[part], self._measured[part], D)
+                return e * self.root_w, None
+            e, Je = self._functions[1](self.q[part], self._measured[part], D)
+            m = e.shape[1]
+            J = Je.reshape(rows, m, dk.size)[:, :, self.free] * self.scale  # ∂e/∂δ at the free δ = S x
+            return e * self.root_w, J
         marker = None if self.marker is None else self.marker[part]
-        e, J = residual_jacobian(robot, self.q[part], self.T[part], self.frames, marker, self.position_only, jacobian)
-        return e * self.root_w, J
+        e, Je = residual_jacobian(robot, self.q[part], self.T[part], self.frames, marker, self.position_only,
+                                  jacobian)
+        if not jacobian:
+            return e * self.root_w, None
+        rows, m = e.shape
+        return e * self.root_w, (Je.reshape(rows * m, -1) @ chart).reshape(rows, m, chart.shape[1])
 
     def value(self, x) -> float:
         """``f(x)`` (mm²)."""
@@ -236,10 +332,10 @@ class BatchedObjective:
             return self._value[1]
         self.evaluations["value"] += 1
         dk = self.delta(x)
-        robot = self.model.with_errors(dk)
+        point = self._point(dk, False)
         total = 0.0
         for part in self._chunks():
-            r, _ = self._rows(robot, part, False)
+            r, _ = self._rows(point, part, False)
             total += float(np.sum(self._loss(np.einsum("ij,ij->i", r, r))[0]))
         f = self._mean(total, dk)
         self._value = (key, f)
@@ -251,14 +347,13 @@ class BatchedObjective:
             return self._derivatives[1]
         self.evaluations["derivatives"] += 1
         dk = self.delta(x)
-        robot = self.model.with_errors(dk)
-        chart = self.model.error_chart(dk, self.frames)[:, self.free] * self.scale  # (p, k): ∂ε/∂x
+        point = self._point(dk, True)
         k = self.scale.size
         total, g, H = 0.0, np.zeros(k), np.zeros((k, k))
         for part in self._chunks():
-            r, Je = self._rows(robot, part, True)
+            r, J = self._rows(point, part, True)
             rows, m = r.shape
-            J = (Je.reshape(rows * m, -1) @ chart).reshape(rows, m, k) * self.root_w[:, None]
+            J = J * self.root_w[:, None]
             s = np.einsum("ij,ij->i", r, r)
             rho, d1, d2 = self._loss(s)
             total += float(np.sum(rho))
@@ -270,7 +365,7 @@ class BatchedObjective:
             else:
                 A = A * np.repeat(np.sqrt(d1), m)[:, None]
                 H += A.T @ A + Jr.T @ (robust_along(d1, d2, s)[:, None] * Jr)
-            del r, Je, J, A, Jr  # one chunk's temporaries at a time: freed before the next chunk's are made
+            del r, J, A, Jr  # one chunk's temporaries at a time: freed before the next chunk's are made
         prior_x = self.prior[self.free] * self.scale**2  # the prior in the variables x
         f = self._mean(total, dk)
         g = g / self.M + prior_x * np.asarray(x, dtype=float).ravel()

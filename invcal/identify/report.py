@@ -126,6 +126,8 @@ def summary_json(result, meas, options) -> dict:
     if extra.get("stopping"):
         out["stopping"] = {k: extra["stopping"].get(k) for k in ("test", "tol", "dual_infeasibility")}
         out["engine"] = extra.get("engine")
+        if extra.get("rows"):
+            out["rows_evaluated_by"] = extra["rows"]
     if not extra.get("position_only"):
         ang = np.degrees(np.linalg.norm(e[:, 3:], axis=1))
         out.update(orientation_rms_deg=float(np.sqrt(np.mean(ang**2))), orientation_max_deg=float(ang.max()))
@@ -283,7 +285,8 @@ def report_markdown(result, info, robot_source, measurement_source, weights) -> 
            + (f"; final {'gradient inf-norm' if result.method == 'bfgs' else 'dual infeasibility'} "
               f"{extra['stopping']['dual_infeasibility']:.3g}"
               if extra["stopping"].get("dual_infeasibility") is not None else "")
-           + (f" ({extra['engine']} engine)" if extra.get("engine") else "")] if extra.get("stopping") else []),
+           + (f" ({extra['engine']} engine" + (f", rows by {extra['rows']}" if extra.get("rows") else "") + ")"
+              if extra.get("engine") else "")] if extra.get("stopping") else []),
         (f"- weights: Q = diag(1, 1, 1, L², L², L²) / mm², L = {weights.balance_mm_per_rad:g} mm/rad" if orientation
          else "- residuals: measured minus model position (mm), unweighted"),
         (f"- Hayati links (β identified instead of d): {', '.join(hayati) or 'none'}" if hasattr(result.model, "hayati")

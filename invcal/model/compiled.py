@@ -134,8 +134,7 @@ def compile_function(function: ca.Function) -> ca.Function:
         return _fallback(function, "no compiler")
     name = function.name()
     key = function_key(function)
-    folder = cache_dir()
-    library = folder / f"{name}_{key}.so"
+    library = cache_dir() / f"{name}_{key}.so"
     t0 = time.perf_counter()
     if library.exists():
         try:
@@ -145,19 +144,15 @@ def compile_function(function: ca.Function) -> ca.Function:
         else:
             EVENTS.append((name, key, "loaded", time.perf_counter() - t0))
             return compiled
+
+    def generate(build):
+        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        generator.add(function)
+        generator.generate(build + os.sep)  # writes <build>/<name>.c
+        return Path(build) / f"{name}.c"
+
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as build:
-            source = Path(build) / f"{name}.c"
-            generator = ca.CodeGenerator(source.name, {"with_header": False})
-            generator.add(function)
-            generator.generate(build + os.sep)  # writes <build>/<name>.c
-            built = Path(build) / f"{name}.so"
-            run = subprocess.run([*cc[0], *FLAGS, "-o", str(built), str(source)], capture_output=True,
-                                 text=True, timeout=600)
-            if run.returncode != 0:
-                raise RuntimeError(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
-            os.replace(built, library)  # atomic: a partial library never has the final name
+        _build(cc[0], generate, library, FLAGS)
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         warnings.warn(f"invcal: compiling {name} failed ({exc}); it runs on CasADi's virtual machine",
                       RuntimeWarning, stacklevel=2)
@@ -171,6 +166,132 @@ def compile_function(function: ca.Function) -> ca.Function:
         return _fallback(function, f"load failed: {exc}")
     EVENTS.append((name, key, "compiled", time.perf_counter() - t0))
     return compiled
+
+
+def _build(command, generate, library, flags, libraries=()):
+    """Compile the C file ``generate(build_folder)`` writes into the shared library ``library``.
+
+    The library is built in a temporary folder beside it and renamed into place, so an interrupted or
+    concurrent build never leaves a partial file under the final name. Raises ``RuntimeError`` with the
+    compiler's last line when it fails.
+    """
+    library.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=library.parent, prefix=".build-") as build:
+        source = generate(build)
+        built = Path(build) / (library.stem + ".so")
+        run = subprocess.run([*command, *flags, "-o", str(built), str(source), *libraries], capture_output=True,
+                             text=True, timeout=600)
+        if run.returncode != 0:
+            raise RuntimeError(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
+        os.replace(built, library)  # atomic: a partial library never has the final name
+
+
+#: The C of :func:`cos_sin`: glibc's vector cosine and sine (``libmvec``, 4 doubles per AVX2 call, within
+#: 4 ulp) over whole blocks of 4, the scalar ``cos``/``sin`` on the rest.
+_COS_SIN_AVX2 = r"""
+#include <immintrin.h>
+#include <math.h>
+__m256d _ZGVdN4v_cos(__m256d x);
+__m256d _ZGVdN4v_sin(__m256d x);
+void invcal_cos_sin(long n, const double *x, double *c, double *s) {
+  long i = 0;
+  for (; i + 4 <= n; i += 4) {
+    __m256d v = _mm256_loadu_pd(x + i);
+    _mm256_storeu_pd(c + i, _ZGVdN4v_cos(v));
+    _mm256_storeu_pd(s + i, _ZGVdN4v_sin(v));
+  }
+  for (; i < n; i++) {
+    c[i] = cos(x[i]);
+    s[i] = sin(x[i]);
+  }
+}
+"""
+#: Flags and libraries of :data:`_COS_SIN_AVX2`.
+_COS_SIN_FLAGS, _COS_SIN_LIBS = ("-O2", "-mavx2", "-shared", "-fPIC"), ("-lmvec", "-lm")
+
+
+def _cpu_has_avx2() -> bool:
+    try:
+        with open("/proc/cpuinfo") as info:
+            return any(line.startswith("flags") and " avx2" in line for line in info)
+    except OSError:
+        return False
+
+
+@lru_cache(maxsize=1)
+def _cos_sin_kernel():
+    """The compiled :data:`_COS_SIN_AVX2` as a ``ctypes`` function, or ``None`` (no compiler, no AVX2, no
+    ``libmvec``: x86-64 Linux with glibc 2.22 or later has it). Decided once per process."""
+    import ctypes
+
+    cc = compiler()
+    if cc is None or platform.machine() not in ("x86_64", "AMD64") or not _cpu_has_avx2():
+        return None
+    h = hashlib.sha256()
+    for part in (_COS_SIN_AVX2, cc[1], " ".join(_COS_SIN_FLAGS + _COS_SIN_LIBS), sys.platform):
+        h.update(part.encode())
+        h.update(b"\0")
+    key = h.hexdigest()[:32]
+    library = cache_dir() / f"cos_sin_{key}.so"
+    t0 = time.perf_counter()
+    action = "loaded"
+    if not library.exists():
+        def generate(build):
+            source = Path(build) / "cos_sin.c"
+            source.write_text(_COS_SIN_AVX2)
+            return source
+
+        try:
+            _build(cc[0], generate, library, _COS_SIN_FLAGS, _COS_SIN_LIBS)
+        except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+            EVENTS.append(("cos_sin", f"compile failed: {exc}", "fallback", 0.0))
+            return None
+        action = "compiled"
+    try:
+        lib = ctypes.CDLL(str(library))
+    except OSError as exc:
+        library.unlink(missing_ok=True)
+        EVENTS.append(("cos_sin", f"load failed: {exc}", "fallback", 0.0))
+        return None
+    EVENTS.append(("cos_sin", key, action, time.perf_counter() - t0))
+    function = lib.invcal_cos_sin
+    pointer = ctypes.POINTER(ctypes.c_double)
+    function.argtypes = [ctypes.c_long, pointer, pointer, pointer]
+    function.restype = None
+    return function
+
+
+def cos_sin(x, c=None, s=None):
+    """``(cos x, sin x)`` elementwise: glibc's vector functions compiled for AVX2, else numpy.
+
+    Parameters
+    ----------
+    x : ndarray of float64, C-contiguous
+        Angles (rad), any shape.
+    c, s : ndarray, optional
+        C-contiguous float64 arrays of ``x``'s size, written in place.
+
+    Returns
+    -------
+    c, s : ndarray
+        Shaped as ``x``; within 4 ulp of numpy's (the vector functions' bound), equal where NumPy's run.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    c = np.empty_like(x) if c is None else c
+    s = np.empty_like(x) if s is None else s
+    for a in (c, s):
+        if not (a.dtype == np.float64 and a.flags.c_contiguous and a.size == x.size):
+            raise ValueError(f"cos_sin: outputs must be C-contiguous float64 arrays of {x.size} values")
+    kernel = _cos_sin_kernel() if enabled() else None
+    if kernel is None:
+        np.cos(x, out=c.reshape(x.shape))
+        np.sin(x, out=s.reshape(x.shape))
+    else:
+        import ctypes
+
+        pointer = ctypes.POINTER(ctypes.c_double)
+        kernel(x.size, x.ctypes.data_as(pointer), c.ctypes.data_as(pointer), s.ctypes.data_as(pointer))
+    return c.reshape(x.shape), s.reshape(x.shape)
 
 
 class BatchedFunction:

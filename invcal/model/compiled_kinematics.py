@@ -12,23 +12,34 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .compiled import BatchedFunction
+from .compiled import BatchedFunction, cos_sin
 from .symbolic import geometric_jacobian
 
 
-def fk_jacobian_function(robot, name="fk_jacobian") -> ca.Function:
+def fk_jacobian_function(robot, name="fk_jacobian", trig=False) -> ca.Function:
     """One point: ``q`` ``(n,)`` (rad) to the end frame and the geometric Jacobian, each transposed.
 
     CasADi is column-major, so the outputs ``T.T`` (``4 x 4``, mm) and ``J.T`` (``n x 6``; mm/rad and
-    rad/rad) come out as ``T`` and ``J`` flattened row-wise: numpy's layout, no copy.
+    rad/rad) come out as ``T`` and ``J`` flattened row-wise: numpy's layout, no copy. With ``trig`` the
+    inputs are ``cos q`` and ``sin q`` (``n`` each) instead of ``q``.
     """
-    q = ca.SX.sym("q", robot.n)
-    J, T = geometric_jacobian(q, robot)
-    return ca.Function(name, [q], [ca.densify(T.T), ca.densify(J.T)], ["q"], ["T_rowmajor", "J_rowmajor"])
+    if trig:
+        c, s = ca.SX.sym("cos_q", robot.n), ca.SX.sym("sin_q", robot.n)
+        J, T = geometric_jacobian(None, robot, (c, s))
+        inputs, names = [c, s], ["cos_q", "sin_q"]
+    else:
+        q = ca.SX.sym("q", robot.n)
+        J, T = geometric_jacobian(q, robot)
+        inputs, names = [q], ["q"]
+    return ca.Function(name, inputs, [ca.densify(T.T), ca.densify(J.T)], names, ["T_rowmajor", "J_rowmajor"])
 
 
 class CompiledKinematics:
     """``fk_jacobian`` of a :class:`~invcal.DHRobot` through compiled C.
+
+    The joints' cosines and sines are taken first, for all points at once, by glibc's vector functions
+    (:func:`invcal.model.compiled.cos_sin`: the scalar ones cost about 60 % of a point's evaluation); the
+    compiled chain takes them as its inputs.
 
     Parameters
     ----------
@@ -44,7 +55,7 @@ class CompiledKinematics:
 
     def __init__(self, robot, chunk=1000):
         self.n = robot.n
-        self._batched = BatchedFunction(fk_jacobian_function(robot), chunk)
+        self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk)
         self.compiled = self._batched.compiled
 
     def fk_jacobian(self, q, out=None):
@@ -74,7 +85,7 @@ class CompiledKinematics:
             if T.shape != batch + (4, 4) or J.shape != batch + (6, self.n):
                 raise ValueError(f"out: need T {batch + (4, 4)} and J {batch + (6, self.n)}, got {T.shape} and "
                                  f"{J.shape}")
-            self._batched(q.reshape(-1, self.n), out=(T, J))
+            self._batched(*cos_sin(q.reshape(-1, self.n)), out=(T, J))
             return T, J
-        T, J = self._batched(q.reshape(-1, self.n))
+        T, J = self._batched(*cos_sin(q.reshape(-1, self.n)))
         return T.reshape(batch + (4, 4)), J.reshape(batch + (6, self.n))

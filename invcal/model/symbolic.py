@@ -16,7 +16,11 @@ from .parameters import N_COLUMNS
 
 def link_transform(theta, d, a, alpha):
     """Symbolic ``Rz(θ) Tz(d) Tx(a) Rx(α)`` (4 x 4, mm)."""
-    ct, st = ca.cos(theta), ca.sin(theta)
+    return link_transform_trig(ca.cos(theta), ca.sin(theta), d, a, alpha)
+
+
+def link_transform_trig(ct, st, d, a, alpha):
+    """Symbolic ``Rz(θ) Tz(d) Tx(a) Rx(α)`` (4 x 4, mm) from ``ct = cos θ`` and ``st = sin θ``."""
     cal, sal = ca.cos(alpha), ca.sin(alpha)
     return ca.vertcat(
         ca.horzcat(ct, -st * cal, st * sal, a * ct),
@@ -145,8 +149,12 @@ def pose_error(T_desired, T_actual):
     return ca.vertcat(T_desired[:3, 3] - T_actual[:3, 3], _theta_over_sin(u) * s)
 
 
-def chain_frames(q, robot):
+def chain_frames(q, robot, trig=None):
     """Symbolic frames of a :class:`~invcal.DHRobot` at joint values ``q`` (no error parameters).
+
+    ``trig``: optional ``(c, s)``, expressions for ``cos q`` and ``sin q`` (``n`` each) to use instead of
+    taking them of ``q`` (``q`` is then unused): the links' ``cos(q_i + θoffset_i)`` and sine come from
+    them by angle addition, so a caller can supply sines and cosines computed elsewhere.
 
     Returns
     -------
@@ -159,7 +167,12 @@ def chain_frames(q, robot):
     T = ca.DM(robot.base) if robot.has_frames else ca.DM.eye(4)
     frames = [T]
     for i in range(robot.n):
-        A = link_transform(q[i] + robot.theta_offset[i], robot.d[i], robot.a[i], robot.alpha[i])
+        if trig is None:
+            A = link_transform(q[i] + robot.theta_offset[i], robot.d[i], robot.a[i], robot.alpha[i])
+        else:
+            co, so = float(np.cos(robot.theta_offset[i])), float(np.sin(robot.theta_offset[i]))
+            c, s = trig[0][i], trig[1][i]
+            A = link_transform_trig(c * co - s * so, s * co + c * so, robot.d[i], robot.a[i], robot.alpha[i])
         if robot.hayati[i]:
             A = ca.mtimes(A, rot_y(robot.beta[i]))
         T = ca.mtimes(T, A)
@@ -168,13 +181,13 @@ def chain_frames(q, robot):
     return frames, end
 
 
-def geometric_jacobian(q, robot):
+def geometric_jacobian(q, robot, trig=None):
     """Symbolic geometric Jacobian ``(6, n)`` of the end point and the end frame, as :meth:`~invcal.DHRobot.fk_jacobian`.
 
     Column ``i`` is ``(z_{i-1} × (p - o_{i-1}), z_{i-1})`` in world
-    coordinates (mm/rad, rad/rad).
+    coordinates (mm/rad, rad/rad). ``trig``: as :func:`chain_frames`.
     """
-    frames, end = chain_frames(q, robot)
+    frames, end = chain_frames(q, robot, trig)
     p = end[:3, 3]
     columns = [ca.vertcat(ca.cross(F[:3, 2], p - F[:3, 3]), F[:3, 2]) for F in frames[:-1]]
     return ca.horzcat(*columns), end
