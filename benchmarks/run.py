@@ -8,7 +8,9 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
 
 ``fk_jacobian``
     Flange pose + geometric Jacobian of the Puma 560 at 10,000 random joint
-    vectors: ``DHRobot.fk_jacobian`` against a Pinocchio per-point loop.
+    vectors: ``DHRobot.fk_jacobian`` and the compiled ``CompiledKinematics``
+    (joint cosines and sines by glibc's vector functions, then CasADi C)
+    against a Pinocchio per-point loop.
     ``max_residual_mm``: largest difference from Pinocchio (mm, mm/rad).
 ``rotations``
     ``pose_error`` of 10,000 pose pairs a few mrad apart (``small``: the
@@ -52,7 +54,9 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     The identification residual and its Jacobian (Puma 560, Hayati links,
     base and tool: 36 errors) at 10,000 poses: the batched engine's numpy
     path against the same residual differentiated by CasADi and compiled to
-    C. ``max_residual_mm``: the largest difference between the two.
+    C (``identify(..., compiled_rows=True)``); then the whole objective
+    evaluation (value, gradient, Gauss-Newton Hessian) both ways.
+    ``max_residual_mm``: the largest difference between the two.
 ``identification_scale``
     ``invcal identify puma560`` with its default options on ``invcal simulate
     --points random:N`` data (N = 120, 1,000, 5,000, 20,000, 100,000; ``--quick``
@@ -230,7 +234,10 @@ def task_fk_jacobian(ctx):
                                      repeats, N)
     residual_c = max(np.abs(Tc - T).max(), np.abs(Jc - J).max(), np.abs(out[0] - T).max(),
                      np.abs(out[1] - J).max())  # against the numpy engine
-    how = ("CasADi C, " if compiled.compiled else "NOT compiled (fallback), ") + f"{compiled._batched.threads} threads"
+    from invcal.model.compiled import cos_sin_compiled
+
+    how = (("CasADi C, " if compiled.compiled else "NOT compiled (fallback), ") + f"{compiled._batched.threads} threads, "
+           + ("cos/sin by libmvec (AVX2)" if cos_sin_compiled() else "cos/sin by numpy"))
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
                 target_met=ours <= 0.5),
             row("fk_jacobian", "invcal_compiled", N, alloc_c, residual_c, target="<= 0.1 us/point",
@@ -572,7 +579,6 @@ def task_identification_jacobian(ctx):
     from invcal import puma560
     from invcal.identify.identifiability import parameter_scales
     from invcal.identify.least_squares import (
-        COMPILED_MIN_ROWS,
         BatchedObjective,
         residual_jacobian,
         rows_function,
@@ -593,12 +599,12 @@ def task_identification_jacobian(ctx):
         e, J = residual_jacobian(robot, q, T, frames=True)
         return e, (J.reshape(-1, p) @ model.error_chart(d0, True)).reshape(N, 6, p)
 
-    batched = BatchedFunction(rows_function(model, frames=True))  # compiled (or loaded) here: see the compile task
+    # compiled (or loaded) here: see the compile task
+    batched = BatchedFunction(rows_function(model, frames=True), shared=(2, 3, 4))
     T_rows = np.ascontiguousarray(T.reshape(N, 16))
-    D = np.broadcast_to(d0, (N, p))
 
     def compiled_path():
-        e, J = batched(q, T_rows, D)
+        e, _, J = batched(q, T_rows, d0, model.base.ravel(), model.tool.ravel())
         return e, J.reshape(N, 6, p)
 
     e_np, J_np = numpy_path()
@@ -607,11 +613,10 @@ def task_identification_jacobian(ctx):
     ours, theirs = interleaved_us([numpy_path, compiled_path], repeats, N)
     how = ("CasADi C, " if batched.compiled else "NOT compiled (fallback), ") + f"{batched.threads} threads"
     rows = [row("identification_jacobian", "invcal_numpy", N, ours, np.abs(e_np).max(),
-                note=f"residual and Jacobian (6 x {p}) per pose; the batched engine's path below {COMPILED_MIN_ROWS} "
-                     "poses"),
+                note=f"residual and Jacobian (6 x {p}) per pose; the batched engine's rows (its default)"),
             row("identification_jacobian", "invcal_compiled", N, theirs, residual,
-                note=f"{how}; max difference from the numpy path {residual:.2g}; the batched engine's path from "
-                     f"{COMPILED_MIN_ROWS} poses")]
+                note=f"{how}; max difference from the numpy path {residual:.2g}; the batched engine's rows with "
+                     "compiled=True")]
     free = np.ones(p, dtype=bool)
     scale = parameter_scales(model, True)
     objectives = [BatchedObjective(model, q, T, np.ones(6), free, scale, True, compiled=c) for c in (False, True)]
@@ -661,14 +666,13 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def _run_measured(cmd, env=None):
-    """Run ``python -c _MEASURED cmd...`` (``env``: extra environment variables); ``(returncode, wall s, peak
-    resident memory MB, stderr)``."""
+def _run_measured(cmd):
+    """Run ``python -c _MEASURED cmd...``; ``(returncode, wall s, peak resident memory MB, stderr)``."""
     with tempfile.TemporaryDirectory() as folder:
         peak = Path(folder) / "hwm_kb"
         t0 = time.perf_counter()
         done = subprocess.run([sys.executable, "-c", _MEASURED, *cmd], capture_output=True, text=True,
-                              env={**os.environ, **(env or {}), "INVCAL_BENCH_HWM": str(peak)})
+                              env={**os.environ, "INVCAL_BENCH_HWM": str(peak)})
         seconds = time.perf_counter() - t0
         peak_mb = float(peak.read_text()) / 1024.0 if peak.exists() else float("nan")
     return done.returncode, seconds, peak_mb, done.stderr
@@ -685,16 +689,9 @@ def _identified_errors(folder):
 
 def task_identification_scale(ctx):
     """``invcal identify puma560`` (default options) on ``invcal simulate --points random:N`` data: wall time and
-    peak memory of the command, the batched engine against the graph engine with IPOPT as it was.
-
-    From :data:`invcal.identify.least_squares.COMPILED_MIN_ROWS` poses on the batched engine evaluates the rows
-    by compiled C: the first such size is run once untimed before (the compilation of a first run, reported in
-    its note, never in the timed run), and the largest once more with compilation off (``batched_numpy``)."""
-    from invcal.identify.least_squares import COMPILED_MIN_ROWS
-
+    peak memory of the command, the batched engine against the graph engine with IPOPT as it was."""
     rows = []
     sizes = SCALE_POSES["quick" if ctx.quick else "full"]
-    warmed = False
     with tempfile.TemporaryDirectory() as work:
         for N in sizes:
             data = Path(work) / f"random{N}.csv"
@@ -703,18 +700,7 @@ def task_identification_scale(ctx):
             if done.returncode != 0:
                 raise RuntimeError(f"invcal simulate failed:\n{done.stderr[-2000:]}")
             results = {}
-            first_run = ""
-            if N >= COMPILED_MIN_ROWS and not warmed:
-                out = Path(work) / f"warmup{N}"
-                code, seconds, _, err = _run_measured(["identify", "puma560", str(data), "--out", str(out)])
-                if code != 0:
-                    raise RuntimeError(f"invcal identify (first run) failed:\n{err[-2000:]}")
-                first_run = f"; an untimed first run before, compiling the rows' C into the cache: {seconds:.2f} s"
-                warmed = True
-            start = len(rows)
-            engines = ("batched", "graph_today") + (("batched_numpy",) if N == sizes[-1] and N >= COMPILED_MIN_ROWS
-                                                    else ())
-            for engine in engines:
+            for engine in ("batched", "graph_today"):
                 if engine == "graph_today" and N > SCALE_GRAPH_MAX:
                     rows.append(row("identification_scale", f"graph_today_{N}", N, np.nan, np.nan,
                                     note=f"not run: above {SCALE_GRAPH_MAX} poses (its time and memory grow "
@@ -722,8 +708,7 @@ def task_identification_scale(ctx):
                     continue
                 out = Path(work) / f"{engine}{N}"
                 args = ["identify", "puma560", str(data), "--out", str(out)]
-                code, seconds, peak_mb, err = _run_measured((["--graph-today"] if engine == "graph_today" else []) + args,
-                                                            {"INVCAL_COMPILE": "0"} if engine == "batched_numpy" else None)
+                code, seconds, peak_mb, err = _run_measured((["--graph-today"] if engine != "batched" else []) + args)
                 summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
                 ok = code == 0 and summary.get("success") is True
                 results[engine] = _identified_errors(out) if ok else None
@@ -731,33 +716,22 @@ def task_identification_scale(ctx):
                         f"{summary.get('iterations', '?')} IPOPT iterations, solve {summary.get('seconds', np.nan):.2f} s; "
                         f"exit {code}")
                 extra = {"iterations": summary.get("iterations", ""), "note": note}
-                if engine == "batched_numpy":
-                    extra["note"] += "; compilation off (INVCAL_COMPILE=0): the rows by numpy"
                 if engine == "batched":
-                    extra["note"] += (f"; rows by compiled C (from {COMPILED_MIN_ROWS} poses)" if N >= COMPILED_MIN_ROWS
-                                      else "; rows by numpy") + first_run
                     limit = {20000: 5.0, 100000: 20.0}.get(N)
                     extra["target"] = "success" + (f", <= {limit:g} s" if limit else "") + ", <= 2 GB"
                     extra["target_met"] = bool(ok and peak_mb <= 2048 and (limit is None or seconds <= limit))
                 rows.append(row("identification_scale", f"{engine}_{N}", N, 1e6 * seconds / N,
                                 summary.get("position_max_mm", np.nan), **extra))
-            mine = {r["method"]: r for r in rows[start:]}
-            batched, graph = mine[f"batched_{N}"], mine[f"graph_today_{N}"]
             if results.get("batched") and results.get("graph_today"):
                 a, b = results["batched"], results["graph_today"]
                 mm = max(abs(a[k] - b[k]) for k in a if k[2] == "mm")
                 rad = max(abs(a[k] - b[k]) for k in a if k[2] == "rad")
-                graph["note"] += f"; identified errors differ from the batched engine's by {mm:.2g} mm, {rad:.2g} rad"
-                batched["note"] += f"; vs graph: {mm:.2g} mm, {rad:.2g} rad"
-                batched["target_met"] = bool(batched["target_met"] and mm <= 1e-6 and rad <= 1e-9)
-                batched["target"] += ", same errors as graph to 1e-6 mm / 1e-9 rad"
-            if results.get("batched") and results.get("batched_numpy"):
-                a, b = results["batched"], results["batched_numpy"]
-                mine[f"batched_numpy_{N}"]["note"] += (
-                    f"; identified errors differ from the compiled rows' by {max(abs(a[k] - b[k]) for k in a if k[2] == 'mm'):.2g} mm, "
-                    f"{max(abs(a[k] - b[k]) for k in a if k[2] == 'rad'):.2g} rad")
-            # speedup = IPOPT as it was over each row, where it ran; else over the batched engine
-            rows[start:] = relate(rows[start:], f"graph_today_{N}" if N <= SCALE_GRAPH_MAX else f"batched_{N}")
+                rows[-1]["note"] += f"; identified errors differ from the batched engine's by {mm:.2g} mm, {rad:.2g} rad"
+                rows[-2]["note"] += f"; vs graph: {mm:.2g} mm, {rad:.2g} rad"
+                rows[-2]["target_met"] = bool(rows[-2]["target_met"] and mm <= 1e-6 and rad <= 1e-9)
+                rows[-2]["target"] += ", same errors as graph to 1e-6 mm / 1e-9 rad"
+            # the batched row and the graph row (run or not): speedup = IPOPT as it was over the batched engine
+            rows[-2:] = relate(rows[-2:], f"graph_today_{N}" if N <= SCALE_GRAPH_MAX else f"batched_{N}")
     return rows
 
 

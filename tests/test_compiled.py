@@ -127,14 +127,17 @@ def test_compiled_kinematics_equal_the_numpy_engine(rng):
 
 
 @needs_compiler
-def test_batched_function_threads_and_chunks_give_identical_results(rng):
+@pytest.mark.parametrize("trig", [False, True], ids=["q", "cos-sin"])
+def test_batched_function_threads_and_chunks_give_identical_results(rng, trig):
+    """Both forms of the chain: of ``q``, and of its cosines and sines (:class:`CompiledKinematics`'s)."""
     robot = puma560()
     q = rng.uniform(-np.pi, np.pi, (2537, 6))  # 25 whole chunks of 100 and a padded one of 37
-    one = BatchedFunction(fk_jacobian_function(robot), chunk=100, threads=1)
-    two = BatchedFunction(fk_jacobian_function(robot), chunk=100, threads=2)
+    one = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=1)
+    two = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=2)
     assert one.compiled and two.compiled
-    T1, J1 = one(q)
-    T2, J2 = two(q)
+    args = (lambda x: cos_sin(x)) if trig else (lambda x: (x,))
+    T1, J1 = one(*args(q))
+    T2, J2 = two(*args(q))
     assert two._pool is not None  # the second thread did take chunks
     # the same compiled code on the same chunks, whichever thread runs them: bit for bit
     np.testing.assert_array_equal(T1, T2)
@@ -142,11 +145,30 @@ def test_batched_function_threads_and_chunks_give_identical_results(rng):
     T_ref, J_ref = robot.fk_jacobian(q)
     assert_kinematics_close(T1.reshape(-1, 4, 4), J1.reshape(-1, 6, 6), T_ref, J_ref)
     # a padded chunk's padding does not leak: the last point alone gives the same row
-    T_last, J_last = one(q[-1:])
+    T_last, J_last = one(*args(q[-1:]))
     np.testing.assert_array_equal(T_last, T1[-1:])
     np.testing.assert_array_equal(J_last, J1[-1:])
     with pytest.raises(ValueError, match="different numbers of points"):
         BatchedFunction(two_inputs(), chunk=4)(np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+@needs_compiler
+def test_batched_function_with_shared_inputs_is_the_per_point_function(rng):
+    """Inputs shared by all points (parameters, given once) against the one-point function called point by
+    point: whole chunks on two threads and a padded one; a shared input of the wrong size is refused."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 3)
+    f = ca.Function("shared_test", [x, p], [ca.vertcat(x[0] * p[0] + ca.sin(x[1]) * p[2], p[1] - x[0])])
+    batched = BatchedFunction(f, chunk=8, threads=2, shared=(1,))
+    assert batched.compiled
+    X = rng.normal(size=(43, 2))  # 5 whole chunks of 8 and a padded one of 3
+    P = np.array([0.5, -2.0, 3.0])
+    (Y,) = batched(X, P)
+    reference = np.array([np.asarray(f(xi, P)).ravel() for xi in X])
+    np.testing.assert_allclose(Y, reference, rtol=0, atol=1e-15)  # the same operations, compiled: to rounding
+    (Y2,) = batched(X, 2 * P)  # another parameter: not a stale one from the buffers
+    np.testing.assert_allclose(Y2, np.array([np.asarray(f(xi, 2 * P)).ravel() for xi in X]), rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="shared by the points"):
+        batched(X, np.tile(P, (43, 1)))
 
 
 def two_inputs():
@@ -173,15 +195,11 @@ def test_batched_function_refuses_a_wrong_number_of_inputs():
 VECTOR_TRIG_ATOL = 4 * np.finfo(float).eps
 
 
-def vector_trig_available():
-    return compiled._cos_sin_kernel() is not None
-
-
 @needs_compiler
 @pytest.mark.parametrize("size", [0, 1, 3, 4, 5, 4001])
 def test_vector_cosine_and_sine_are_numpys_to_four_ulp(rng, size):
     """Whole blocks of 4 by the vector functions, the rest (``size % 4``) by the scalar ones: every size."""
-    if not vector_trig_available():
+    if not compiled.cos_sin_compiled():
         pytest.skip("no AVX2 or no libmvec: cos_sin is numpy's")
     x = rng.uniform(-10.0, 10.0, size)
     c, s = cos_sin(x)
@@ -199,7 +217,7 @@ def test_vector_cosine_and_sine_are_numpys_to_four_ulp(rng, size):
 
 @needs_compiler
 def test_vector_cosine_and_sine_of_nan_and_inf_are_nan():
-    if not vector_trig_available():
+    if not compiled.cos_sin_compiled():
         pytest.skip("no AVX2 or no libmvec: cos_sin is numpy's")
     x = np.array([np.nan, np.inf, -np.inf, 0.0, np.nan, 1.0, np.inf, np.nan, 2.0])  # both in blocks and the tail
     c, s = cos_sin(x)

@@ -32,6 +32,7 @@ from invcal.cli.identify import DEFAULT_PRIOR_DEG, DEFAULT_PRIOR_MM, identify_op
 from invcal.identify import least_squares
 from invcal.identify.identifiability import parameter_scales, select_free
 from invcal.identify.identification import (
+    IdentificationInputError,
     PoseWeights,
     _BatchedProblem,
     _prior_diagonal,
@@ -39,7 +40,11 @@ from invcal.identify.identification import (
     _stopping,
     identify,
 )
-from invcal.identify.least_squares import BatchedObjective, residual_jacobian
+from invcal.identify.least_squares import (
+    BatchedObjective,
+    residual_jacobian,
+    rows_function,
+)
 from invcal.measure.area import CalibrationArea
 from invcal.measure.datasets import simulate_dataset
 from invcal.measure.simulation import SimulationConfig, tracker_setup
@@ -757,6 +762,14 @@ def test_acceptable_level_is_not_convergence():
 # ------------------------------------------------------------------- 8. the rows by compiled C against numpy
 
 needs_compiler = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler ($CC or cc)")
+
+
+@pytest.fixture
+def compilation_on(monkeypatch):
+    """Compilation on in the test, whatever the caller's ``INVCAL_COMPILE`` (CI reruns with it off)."""
+    monkeypatch.delenv(compiled.SWITCH, raising=False)
+
+
 COMPILED_CASES = ["dh-cmm", "dh-tracker", "chain-cmm", "chain-tracker"]
 
 
@@ -785,7 +798,7 @@ def compiled_case(kind, seed, N=300):
 @needs_compiler
 @pytest.mark.parametrize("kind", COMPILED_CASES)
 @pytest.mark.parametrize("loss", ["l2", "cauchy"])
-def test_compiled_rows_give_the_numpy_rows_objective(kind, loss):
+def test_compiled_rows_give_the_numpy_rows_objective(kind, loss, compilation_on):
     """:class:`BatchedObjective` with ``compiled=True`` (CasADi's derivative of the residual, compiled) and
     ``compiled=False`` (numpy: identification Jacobian and chart): value, gradient and Gauss-Newton Hessian at
     random ``x``. The same sums of the same exact quantities in different orders: ~1e-14 relative apart
@@ -809,33 +822,34 @@ def test_compiled_rows_give_the_numpy_rows_objective(kind, loss):
         assert compiled_rows.value(x2) == pytest.approx(numpy_rows.value(x2), rel=1e-9)
 
 
-def test_compiled_rows_are_used_from_the_threshold_on_and_never_with_markers_or_compilation_off(monkeypatch):
-    """The default: numpy below :data:`least_squares.COMPILED_MIN_ROWS` rows, compiled C from it on (where a
-    compiler is), numpy with markers (the compiled rows have none) and with ``INVCAL_COMPILE=0``."""
+def test_compiled_rows_only_when_asked_and_never_with_markers_or_compilation_off(monkeypatch, compilation_on):
+    """numpy by default; compiled C with ``compiled=True`` (where a compiler is), but numpy with markers (the
+    compiled rows have none) and with ``INVCAL_COMPILE=0``."""
     model, q, T, w, free, position_only = compiled_case("dh-tracker", 3, N=40)
     scale = parameter_scales(model, True)[free]
     args = (model, q, T, w, free, scale, True, position_only)
-    assert not BatchedObjective(*args).compiled  # 40 rows
-    monkeypatch.setattr(least_squares, "COMPILED_MIN_ROWS", 40)
-    assert BatchedObjective(*args).compiled == (compiled.compiler() is not None)
-    monkeypatch.setenv(compiled.SWITCH, "0")
     assert not BatchedObjective(*args).compiled
+    assert BatchedObjective(*args, compiled=True).compiled == (compiled.compiler() is not None)
+    monkeypatch.setenv(compiled.SWITCH, "0")
+    assert not BatchedObjective(*args, compiled=True).compiled
     monkeypatch.delenv(compiled.SWITCH)
     chain, qm, Tm, wm, freem, po, marker, _ = objective_case("chain-markers", 5, 40)
     scalem = parameter_scales(chain, True)[freem]
     assert not BatchedObjective(chain, qm, Tm, wm, freem, scalem, True, po, marker, compiled=True).compiled
+    hayati = invcal.puma560().with_hayati()
+    with pytest.raises(IdentificationInputError, match="compiled_rows"):
+        identify(hayati, simulated_cmm(40, 1), frames=True, engine="graph", compiled_rows=True)
 
 
 @needs_compiler
 @pytest.mark.parametrize("case", ["cmm-prior", "huber-outliers"])
-def test_identify_with_compiled_rows_gives_the_numpy_rows_errors(hayati, case, monkeypatch):
-    """``identify`` with the rows by compiled C (threshold lowered to the data's size) and by numpy: the same
-    identified errors to 1e-6 mm / 1e-9 rad, as the engines of test 5 (observed ≤ 1e-10 mm), and the result
-    says which rows it used."""
+def test_identify_with_compiled_rows_gives_the_numpy_rows_errors(hayati, case, compilation_on):
+    """``identify`` with the rows by compiled C (``compiled_rows=True``) and by numpy: the same identified errors
+    to 1e-6 mm / 1e-9 rad, as the engines of test 5 (observed ≤ 9e-11 mm, 2e-13 rad), and the result says which
+    rows it used."""
     meas, options, _ = ENGINE_CASES[case](hayati)
     numpy_result = identify(hayati, meas, frames=True, hessian="gauss-newton", **options)
-    monkeypatch.setattr(least_squares, "COMPILED_MIN_ROWS", 100)
-    compiled_result = identify(hayati, meas, frames=True, hessian="gauss-newton", **options)
+    compiled_result = identify(hayati, meas, frames=True, hessian="gauss-newton", compiled_rows=True, **options)
     assert numpy_result.extra["rows"] == "numpy" and compiled_result.extra["rows"] == "compiled C"
     for result in (numpy_result, compiled_result):
         assert result.success and result.status == "Solve_Succeeded"
@@ -845,3 +859,47 @@ def test_identify_with_compiled_rows_gives_the_numpy_rows_errors(hayati, case, m
     b = np.r_[numpy_result.delta.ravel(), numpy_result.frame_errors]
     np.testing.assert_allclose(a[length], b[length], rtol=0, atol=1e-6)
     np.testing.assert_allclose(a[~length], b[~length], rtol=0, atol=1e-9)
+
+
+@needs_compiler
+def test_compiled_rows_near_a_half_turn_are_the_numpy_rows(compilation_on):
+    """A row whose measured orientation is a turn of π - 1e-6 from the model's: the symbolic rotation vector
+    clamps ``1 - cos θ`` below 2 - 1e-9 there (so its rotation error comes out wrong), and such rows are handed
+    to numpy; the objective with the row equals the numpy path's (1e-9 relative, as above) and has its size."""
+    model, q, T, w, free, position_only = compiled_case("dh-cmm", 81, N=50)
+    T = T.copy()
+    axis = np.array([0.48, -0.6, 0.64])
+    T[7, :3, :3] = matrix_from_rotvec((np.pi - 1e-6) * axis) @ model.fk(q[7])[:3, :3]
+    scale = parameter_scales(model, True)[free]
+    numpy_rows, compiled_rows = (BatchedObjective(model, q, T, w, free, scale, True, compiled=c)
+                                 for c in (False, True))
+    assert compiled_rows.compiled
+    # the branch is taken: the compiled function flags the row and its own rotation error there is wrong
+    f = rows_function(model, True, False, jacobian=False)
+    e, u = (np.asarray(v).ravel() for v in f(q[7], T[7].ravel(), np.zeros(len(free)), model.base.ravel(),
+                                             model.tool.ravel()))
+    assert u[0] > least_squares.NEAR_PI_U
+    assert abs(np.linalg.norm(e[3:]) - (np.pi - 1e-6)) > 1e-3
+    for x in (np.zeros(scale.size), np.full(scale.size, 1e-6)):
+        f_np, g_np, H_np = numpy_rows.derivatives(x)
+        f_c, g_c, H_c = compiled_rows.derivatives(x)
+        assert f_np > 0.5 * w[3] * (np.pi - 1e-3) ** 2 / q.shape[0]  # the half turn's row dominates f
+        assert f_c == pytest.approx(f_np, rel=1e-9)
+        np.testing.assert_allclose(g_c, g_np, rtol=0, atol=1e-9 * np.abs(g_np).max())
+        np.testing.assert_allclose(H_c, H_np, rtol=0, atol=1e-9 * np.abs(H_np).max())
+        assert compiled_rows.value(x + 1e-7) == pytest.approx(numpy_rows.value(x + 1e-7), rel=1e-9)
+
+
+def test_the_compiled_rows_are_the_robots_whatever_its_registration():
+    """The base and tool are inputs of :func:`rows_function`, not numbers in it: the function (and so its cache
+    key) of a robot registered onto one data set is the one of any other registration."""
+    model = invcal.puma560().with_hayati()
+    keys = set()
+    for base, tool in ((np.eye(4), np.eye(4)), (BASE, TOOL), (TOOL, BASE)):
+        for kind in ("pose", "position"):
+            f = rows_function(model.with_frames(base, tool), True, kind == "position")
+            keys.add((kind, compiled.function_key(f)))
+    assert len(keys) == 2  # one per kind of row, whatever the frames
+    chain_keys = {compiled.function_key(rows_function(MODELS["chain"]().with_frames(b, t), True))
+                  for b, t in ((BASE, TOOL), (TOOL, BASE))}
+    assert len(chain_keys) == 1

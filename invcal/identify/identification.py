@@ -411,12 +411,12 @@ class _BatchedProblem:
     engine = "batched"
 
     def __init__(self, model, q, T, w, free, frames=False, position_only=False, marker=None, prior_sd=None,
-                 noise_mm=None, loss="l2", loss_scale_mm=None):
+                 noise_mm=None, loss="l2", loss_scale_mm=None, compiled=False):
         self.free = free
         self.scale = parameter_scales(model, frames)[free]
         prior_diag = _prior_diagonal(free, prior_sd, noise_mm, q.shape[0])
         self.objective = BatchedObjective(model, q, T, w, free, self.scale, frames, position_only, marker,
-                                          prior_diag, loss, loss_scale_mm)
+                                          prior_diag, loss, loss_scale_mm, compiled)
         self.x = ca.MX.sym("x", self.scale.size)
         self._f = ObjectiveCallback(self.objective)  # kept alive with the problem: CasADi does not own them
         self.f = self._f(self.x)
@@ -680,7 +680,7 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
              tol=1e-10, max_iter=3000, frames=False, tool=None, registration=True,
              progress=None, choose=None, prior_sd=None, noise_mm=None, loss="l2", loss_scale_mm=None,
              hessian="exact", estimate_prior=False, joint_regressors=None,
-             regressor_names=None, engine="auto") -> IdentificationResult:
+             regressor_names=None, engine="auto", compiled_rows=False) -> IdentificationResult:
     """Identify the D-H errors of ``model`` (and with ``frames`` its base and tool) from measurements.
 
     Parameters
@@ -767,6 +767,12 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
         the Gauss-Newton Hessian and no joint regressors, the graph engine
         otherwise. For thousands of poses use ``hessian="gauss-newton"``
         (``invcal identify``'s default).
+    compiled_rows : bool
+        The batched engine evaluates its rows by compiled C
+        (:func:`invcal.identify.least_squares.rows_function`) instead of
+        numpy: the same objective to rounding; off by default, as it was not
+        measured to make ``identify`` faster (see
+        :mod:`invcal.identify.least_squares`). ``extra["rows"]`` says which.
 
     Returns
     -------
@@ -803,6 +809,9 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     if batched and (hessian != "gauss-newton" or joint_regressors is not None):
         raise IdentificationInputError("the batched engine needs the Gauss-Newton Hessian and no joint regressors "
                                        "(engine='graph' has both)")
+    if compiled_rows and not batched:
+        raise IdentificationInputError("compiled_rows is the batched engine's (Gauss-Newton Hessian, no joint "
+                                       "regressors)")
     regressors = None
     if joint_regressors is not None:
         regressors, regressor_names, regressor_scale = _joint_regressors(
@@ -928,7 +937,7 @@ def identify(model: DHRobot, meas, weights: PoseWeights = PoseWeights(), free=No
     def solve(noise, scale, x_start, sd):
         if batched:
             problem = _BatchedProblem(start, q, T, w, free, frames, position_only, marker, sd, noise,
-                                      loss if scale else "l2", scale)
+                                      loss if scale else "l2", scale, compiled_rows)
         else:
             problem = _Problem(start, q, T, w, free, frames, position_only, marker, sd, noise,
                                loss if scale else "l2", scale, hessian, **reg)
@@ -1212,6 +1221,11 @@ def _raise_callback_failure(problem):
         raise failure
 
 
+def _rows_by(problem) -> str:
+    """What evaluated the batched engine's rows: ``"compiled C"`` or ``"numpy"``."""
+    return "compiled C" if problem.objective.compiled else "numpy"
+
+
 def _solve(problem, x0, method, tol, max_iter, hessian):
     """Run IPOPT or BFGS on a :class:`_Problem` from ``x0``; a dict with x, success, status, iterations, seconds."""
     if method == "ipopt":
@@ -1229,7 +1243,7 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
         extra = {"stopping": _stopping(stats, tol)}
         if problem.engine == "batched":
             extra["evaluations"] = dict(problem.objective.evaluations)
-            extra["rows"] = "compiled C" if problem.objective.compiled else "numpy"
+            extra["rows"] = _rows_by(problem)
         return {"x": np.asarray(sol["x"], dtype=float).ravel(), "success": status == "Solve_Succeeded",
                 "status": status, "iterations": int(stats["iter_count"]), "seconds": seconds, "extra": extra}
     if method == "bfgs":
@@ -1253,7 +1267,8 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
                 "extra": {"function_evaluations": int(res.nfev), "gradient_inf_norm": gradient, "step_left": step,
                           "stopping": {"test": test, "tol": float(tol), "status": message,
                                        "iterations": int(res.nit), "dual_infeasibility": gradient,
-                                       "objective_mm2": float(res.fun)}}}
+                                       "objective_mm2": float(res.fun)},
+                          **({"rows": _rows_by(problem)} if problem.engine == "batched" else {})}}
     raise IdentificationInputError(f"unknown method {method!r} (ipopt or bfgs)")
 
 

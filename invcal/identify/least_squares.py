@@ -22,12 +22,18 @@ of the current model, mapped to the variables by the errors' chart
 right Jacobian; the tests hold it to finite differences and to the graph
 engine's CasADi derivatives.
 
-From :data:`COMPILED_MIN_ROWS` rows on (no markers), the residuals and their
-Jacobian come instead from the same residual written in CasADi and
-differentiated by it, compiled to C (:func:`rows_function`,
-:mod:`invcal.model.compiled`; about half the numpy path's time per row, and
-cached on disk after the first compilation); with compilation off or
-failing, the numpy path. Tests hold the two to each other.
+With ``compiled=True`` (``identify(..., compiled_rows=True)``; no markers)
+the residuals and their Jacobian come instead from the same residual written
+in CasADi and differentiated by it, compiled to C (:func:`rows_function`,
+:mod:`invcal.model.compiled`, two threads; cached on disk, keyed by the robot
+and not by its registration); with compilation off or failing, the numpy
+path. Tests hold the two to each other. It is not the default: measured on
+the 2-core development machine (``benchmarks/run.py``,
+``identification_jacobian``), the compiled rows take about 0.6 of the numpy
+rows' time, but an objective evaluation only about 0.85 of it (the reduction
+to ``g`` and ``H`` is the same), and ``invcal identify`` on 20,000 and 100,000
+poses took as long either way (the rows are about a third of its time; the
+rest reads, registers and analyses), while a first run compiles for about 4 s.
 
 IPOPT reaches it through CasADi callbacks (:class:`ObjectiveCallback`):
 IPOPT stays the solver, CasADi its interface, and its stopping test is on
@@ -53,10 +59,6 @@ LOSSES = ("l2", "huber", "cauchy")
 #: The Gauss-Newton Hessian of a robust row keeps at least this fraction of ``ρ'`` as curvature along the
 #: row's residual: the loss's own negative curvature (Cauchy) is added only down to ``(1 - this) ρ' JᵀJ`` there.
 ROBUST_CURVATURE_KEEP = 0.5
-#: From this many rows on the rows are evaluated by compiled C (:func:`rows_function`): below it the numpy
-#: path's total time is under a first compilation's (about 1 s for the Puma with frames); from the second run
-#: on the library is loaded from the cache in milliseconds.
-COMPILED_MIN_ROWS = 20_000
 
 
 def rho_expression(s, loss, scale_mm):
@@ -149,11 +151,19 @@ def residual_jacobian(robot, q, T, frames=False, marker=None, position_only=Fals
     return e, J
 
 
+#: Rows whose rotation error is within about 4.5e-5 rad of π (``1 - cos θ`` above this) are evaluated by numpy:
+#: the symbolic rotation vector clamps its argument there (:func:`invcal.model.symbolic.pose_error`).
+NEAR_PI_U = 2.0 - 1e-9
+
+
 def rows_function(model, frames=False, position_only=False, jacobian=True) -> ca.Function:
     """One row's residual (and its derivative in the errors) as a CasADi function, for compiled evaluation.
 
     The same residual as :func:`residual_jacobian`, written with the model's own CasADi chain
-    (``model.casadi_fk(frames)``, errors ``dk`` added to ``model``'s parameters) and differentiated by CasADi.
+    (:func:`invcal.model.symbolic.dh_function` or :func:`~invcal.model.symbolic.chain_function`, errors ``dk``
+    added to the model's parameters) and differentiated by CasADi. The base and tool are inputs, not numbers
+    of the function: a registration moves them, and the function (its compiled library, its cache key) stays
+    the robot's.
 
     Parameters
     ----------
@@ -167,28 +177,35 @@ def rows_function(model, frames=False, position_only=False, jacobian=True) -> ca
     Returns
     -------
     casadi.Function
-        ``(q (n,), measured, dk (p,)) -> e (m,) [, J (m * p,)]``: ``measured`` the end frame row-major
-        (16, mm) or the position (3, mm); ``e`` as :func:`residual_jacobian`; ``J`` ``∂e/∂dk`` as an
+        ``(q (n,), measured, dk (p,), base (16,), tool (16,)) -> e (m,), u (1,) [, J (m * p,)]``:
+        ``measured`` the end frame row-major (16, mm) or the position (3, mm); ``base`` and ``tool`` the
+        model's frames row-major; ``e`` as :func:`residual_jacobian`; ``u`` ``1 - cos θ`` of the rotation
+        error (0 for positions; rows above :data:`NEAR_PI_U` are the numpy path's); ``J`` ``∂e/∂dk`` as an
         ``m x p`` matrix flattened row-wise.
     """
     q = ca.SX.sym("q", model.n)
     dk = ca.SX.sym("dk", len(model.error_names(frames)))
-    T_model = model.casadi_fk(frames)(q, dk)
-    if isinstance(T_model, (tuple, list)):  # a chain: (end frame, points)
-        T_model = T_model[0]
+    (base, tool), _ = symbolic.frame_inputs()
+    if hasattr(model, "placements"):
+        T_model = symbolic.chain_function(model, frames=frames, frames_in=True)(q, dk, base, tool)[0]
+    else:
+        T_model = symbolic.dh_function(model, frames=frames, frames_in=True)(q, dk, base, tool)
     if position_only:
         measured = ca.SX.sym("p_measured", 3)
-        e = measured - T_model[:3, 3]
+        e, u = measured - T_model[:3, 3], ca.SX(0)
     else:
         measured = ca.SX.sym("T_measured", 16)
-        e = symbolic.pose_error(ca.reshape(measured, 4, 4).T, T_model)
-    outputs, names = [e], ["e"]
+        T_measured = ca.reshape(measured, 4, 4).T
+        e = symbolic.pose_error(T_measured, T_model)
+        R = ca.mtimes(T_measured[:3, :3], T_model[:3, :3].T)
+        u = 1 - (R[0, 0] + R[1, 1] + R[2, 2] - 1) / 2
+    outputs, names = [e, u], ["e", "u"]
     if jacobian:
         outputs.append(ca.densify(ca.jacobian(e, dk).T))  # p x m column-major: m x p row-major
         names.append("J_rowmajor")
     kind = ("position" if position_only else "pose") + ("_frames" if frames else "")
-    return ca.Function(f"identification_{kind}_{'jacobian' if jacobian else 'residual'}", [q, measured, dk],
-                       outputs, ["q", "measured", "dk"], names)
+    return ca.Function(f"identification_{kind}_{'jacobian' if jacobian else 'residual'}",
+                       [q, measured, dk, base, tool], outputs, ["q", "measured", "dk", "base", "tool"], names)
 
 
 class BatchedObjective:
@@ -215,9 +232,9 @@ class BatchedObjective:
         :data:`LOSSES`.
     loss_scale_mm : float, optional
         The robust loss's scale.
-    compiled : bool, optional
-        Evaluate the rows by compiled C (:func:`rows_function`); default: from :data:`COMPILED_MIN_ROWS`
-        rows on, without markers, when compilation is on. Where it cannot compile, the numpy path.
+    compiled : bool
+        Evaluate the rows by compiled C (:func:`rows_function`; not with markers, nor with compilation off or
+        failing: then the numpy path, which is the default).
 
     Attributes
     ----------
@@ -228,7 +245,7 @@ class BatchedObjective:
     """
 
     def __init__(self, model, q, T, w, free, scale, frames=False, position_only=False, marker=None,
-                 prior_diag=None, loss="l2", loss_scale_mm=None, compiled=None):
+                 prior_diag=None, loss="l2", loss_scale_mm=None, compiled=False):
         self.model = model
         self.q = np.ascontiguousarray(q, dtype=float)
         self.T = np.asarray(T, dtype=float)
@@ -246,16 +263,15 @@ class BatchedObjective:
         self.failure = None  # the first exception raised inside an evaluation (for the caller to raise again)
         self._value = (None, None)
         self._derivatives = (None, None)
-        if compiled is None:
-            compiled = self.M >= COMPILED_MIN_ROWS and compiled_c.enabled()
         self._functions = None
-        if compiled and self.marker is None:
-            functions = tuple(compiled_c.BatchedFunction(rows_function(model, frames, position_only, jac))
-                              for jac in (False, True))
+        if compiled and self.marker is None and compiled_c.enabled():
+            functions = tuple(compiled_c.BatchedFunction(rows_function(model, frames, position_only, jac),
+                                                         shared=(2, 3, 4)) for jac in (False, True))
             if all(f.compiled for f in functions):  # a fallback (no compiler) would only be slower
                 self._functions = functions
                 self._measured = np.ascontiguousarray(
                     self.T[:, :3, 3] if position_only else self.T.reshape(self.M, 16))
+                self._frames_rows = (model.base.ravel(), model.tool.ravel())
         self.compiled = self._functions is not None
 
     def delta(self, x) -> np.ndarray:
@@ -278,34 +294,53 @@ class BatchedObjective:
         return [slice(start, min(start + CHUNK, self.M)) for start in range(0, self.M, CHUNK)]
 
     def _point(self, dk, jacobian):
-        """What every chunk's rows at errors ``dk`` need: ``(dk, model, chart)``, the numpy path's model with
-        the errors folded in and, for the Jacobian, the chart ``∂ε/∂x`` ``(p, k)`` (``None`` when compiled)."""
+        """What every chunk's rows at errors ``dk`` need: ``[dk, model, chart]``, the numpy path's model with
+        the errors folded in and, for the Jacobian, the chart ``∂ε/∂x`` ``(p, k)``; when compiled, made only
+        if a row needs the numpy path (:meth:`_numpy_rows`)."""
         if self._functions is not None:
-            return dk, None, None
-        chart = self.model.error_chart(dk, self.frames)[:, self.free] * self.scale if jacobian else None
-        return dk, self.model.with_errors(dk), chart
+            return [dk, None, None]
+        return [dk, self.model.with_errors(dk), self._chart(dk) if jacobian else None]
+
+    def _chart(self, dk):
+        return self.model.error_chart(dk, self.frames)[:, self.free] * self.scale  # (p, k): ∂ε/∂x
 
     def _rows(self, point, part, jacobian):
         """Weighted residuals ``(rows, m)`` of rows ``part`` at ``point`` (:meth:`_point`), and with
         ``jacobian`` their Jacobian in the variables ``(rows, m, k)``, unweighted."""
-        dk, robot, chart = point
-        if self._functions is not None:
-            rows = self.q[part].shape[0]
-            D = np.broadcast_to(dk, (rows, dk.size))
-            if not jacobian:
-                (e,) = self._functions[0](self.q[part], self._measured[part], D)
-                return e * self.root_w, None
-            e, Je = self._functions[1](self.q[part], self._measured[part], D)
-            m = e.shape[1]
-            J = Je.reshape(rows, m, dk.size)[:, :, self.free] * self.scale  # ∂e/∂δ at the free δ = S x
+        if self._functions is None:
+            e, J = self._numpy_rows(point, part, jacobian)
             return e * self.root_w, J
+        dk = point[0]
+        rows = self.q[part].shape[0]
+        outputs = self._functions[int(jacobian)](self.q[part], self._measured[part], dk, *self._frames_rows)
+        e, u = outputs[0], outputs[1][:, 0]
+        J = None
+        if jacobian:
+            m = e.shape[1]
+            J = outputs[2].reshape(rows, m, dk.size)[:, :, self.free] * self.scale  # ∂e/∂δ at the free δ = S x
+        near_pi = np.flatnonzero(u > NEAR_PI_U)
+        if near_pi.size:  # rotation errors of nearly π: the symbolic rotation vector clamps there
+            start = part.start
+            e_np, J_np = self._numpy_rows(point, start + near_pi, jacobian)
+            e[near_pi] = e_np
+            if jacobian:
+                J[near_pi] = J_np
+        return e * self.root_w, J
+
+    def _numpy_rows(self, point, part, jacobian):
+        """Unweighted residuals and Jacobian (in the variables) of rows ``part`` by numpy."""
+        dk, robot, chart = point
+        if robot is None:
+            point[1] = robot = self.model.with_errors(dk)
+        if jacobian and chart is None:
+            point[2] = chart = self._chart(dk)
         marker = None if self.marker is None else self.marker[part]
         e, Je = residual_jacobian(robot, self.q[part], self.T[part], self.frames, marker, self.position_only,
                                   jacobian)
         if not jacobian:
-            return e * self.root_w, None
+            return e, None
         rows, m = e.shape
-        return e * self.root_w, (Je.reshape(rows * m, -1) @ chart).reshape(rows, m, chart.shape[1])
+        return e, (Je.reshape(rows * m, -1) @ chart).reshape(rows, m, chart.shape[1])
 
     def value(self, x) -> float:
         """``f(x)`` (mm²)."""

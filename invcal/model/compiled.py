@@ -234,31 +234,38 @@ def _cos_sin_kernel():
     key = h.hexdigest()[:32]
     library = cache_dir() / f"cos_sin_{key}.so"
     t0 = time.perf_counter()
-    action = "loaded"
-    if not library.exists():
-        def generate(build):
-            source = Path(build) / "cos_sin.c"
-            source.write_text(_COS_SIN_AVX2)
-            return source
 
+    def generate(build):
+        source = Path(build) / "cos_sin.c"
+        source.write_text(_COS_SIN_AVX2)
+        return source
+
+    for attempt in ("loaded", "compiled"):
+        if attempt == "compiled" or not library.exists():
+            attempt = "compiled"
+            try:
+                _build(cc[0], generate, library, _COS_SIN_FLAGS, _COS_SIN_LIBS)
+            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+                EVENTS.append(("cos_sin", f"compile failed: {exc}", "fallback", 0.0))
+                return None
         try:
-            _build(cc[0], generate, library, _COS_SIN_FLAGS, _COS_SIN_LIBS)
-        except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-            EVENTS.append(("cos_sin", f"compile failed: {exc}", "fallback", 0.0))
-            return None
-        action = "compiled"
-    try:
-        lib = ctypes.CDLL(str(library))
-    except OSError as exc:
-        library.unlink(missing_ok=True)
-        EVENTS.append(("cos_sin", f"load failed: {exc}", "fallback", 0.0))
-        return None
-    EVENTS.append(("cos_sin", key, action, time.perf_counter() - t0))
-    function = lib.invcal_cos_sin
-    pointer = ctypes.POINTER(ctypes.c_double)
-    function.argtypes = [ctypes.c_long, pointer, pointer, pointer]
-    function.restype = None
-    return function
+            lib = ctypes.CDLL(str(library))
+        except OSError as exc:  # truncated, foreign or corrupt: removed, and built once more
+            library.unlink(missing_ok=True)
+            if attempt == "compiled":
+                EVENTS.append(("cos_sin", f"load failed: {exc}", "fallback", 0.0))
+                return None
+            continue
+        EVENTS.append(("cos_sin", key, attempt, time.perf_counter() - t0))
+        function = lib.invcal_cos_sin
+        function.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        function.restype = None
+        return function
+
+
+def cos_sin_compiled() -> bool:
+    """Whether :func:`cos_sin` runs glibc's vector functions (else numpy's)."""
+    return enabled() and _cos_sin_kernel() is not None
 
 
 def cos_sin(x, c=None, s=None):
@@ -269,7 +276,7 @@ def cos_sin(x, c=None, s=None):
     x : ndarray of float64, C-contiguous
         Angles (rad), any shape.
     c, s : ndarray, optional
-        C-contiguous float64 arrays of ``x``'s size, written in place.
+        C-contiguous float64 arrays of ``x``'s size, written in place (neither overlapping the other nor ``x``).
 
     Returns
     -------
@@ -280,17 +287,16 @@ def cos_sin(x, c=None, s=None):
     c = np.empty_like(x) if c is None else c
     s = np.empty_like(x) if s is None else s
     for a in (c, s):
-        if not (a.dtype == np.float64 and a.flags.c_contiguous and a.size == x.size):
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.size == x.size):
             raise ValueError(f"cos_sin: outputs must be C-contiguous float64 arrays of {x.size} values")
-    kernel = _cos_sin_kernel() if enabled() else None
+    if np.shares_memory(c, s) or np.shares_memory(c, x) or np.shares_memory(s, x):
+        raise ValueError("cos_sin: the outputs must not overlap each other or the angles")
+    kernel = _cos_sin_kernel() if cos_sin_compiled() else None
     if kernel is None:
         np.cos(x, out=c.reshape(x.shape))
         np.sin(x, out=s.reshape(x.shape))
     else:
-        import ctypes
-
-        pointer = ctypes.POINTER(ctypes.c_double)
-        kernel(x.size, x.ctypes.data_as(pointer), c.ctypes.data_as(pointer), s.ctypes.data_as(pointer))
+        kernel(x.size, x.ctypes.data, c.ctypes.data, s.ctypes.data)
     return c.reshape(x.shape), s.reshape(x.shape)
 
 
@@ -308,23 +314,27 @@ class BatchedFunction:
     threads : int, optional
         Threads sharing the chunks (default ``min(2, cpu count)``); each has its own CasADi buffer and
         work memory, and the compiled code runs without Python's lock.
+    shared : sequence of int, optional
+        Inputs that are the same for every point (parameters): given once per call, as ``(size_in(i),)``.
 
     Notes
     -----
-    Inputs are given as ``(N, size_in(i))`` arrays, one row per point, and outputs come back as
+    Inputs are given as ``(N, size_in(i))`` arrays, one row per point (a shared one once), and outputs come back as
     ``(N, size_out(i))`` rows, each in CasADi's column-major order of the one-point matrix: a point's
     ``4 x 4`` output comes back as its transpose flattened row-wise.
     """
 
-    def __init__(self, function: ca.Function, chunk: int = 1000, threads=None):
+    def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=()):
         self.chunk = int(chunk)
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
-        self.mapped = compile_function(function.map(self.chunk, "serial"))
+        self.shared = tuple(sorted(int(i) for i in shared))
+        self.mapped = compile_function(function.map(f"map{self.chunk}_{function.name()}", "serial", self.chunk,
+                                                    list(self.shared), []))
         self.compiled = is_compiled(self.mapped)
         self.sizes_in = [function.nnz_in(i) for i in range(function.n_in())]
         self.sizes_out = [function.nnz_out(i) for i in range(function.n_out())]
-        self._pad_in = [np.zeros((self.chunk, s)) for s in self.sizes_in]
+        self._pad_in = [np.zeros((1 if i in self.shared else self.chunk, s)) for i, s in enumerate(self.sizes_in)]
         self._pad_out = [np.zeros((self.chunk, s)) for s in self.sizes_out]
         self._buffers = [self.mapped.buffer() for _ in range(self.threads)]
         self._pool = None  # a thread pool for the other threads, made at the first call that uses it
@@ -334,9 +344,12 @@ class BatchedFunction:
     def _run(self, worker, arrays, outs, starts):
         buffer, evaluate = self._buffers[worker]
         c = self.chunk
+        for k in self.shared:
+            buffer.set_arg(k, memoryview(arrays[k]))
         for start in starts:
             for k, a in enumerate(arrays):
-                buffer.set_arg(k, memoryview(a[start:start + c]))
+                if k not in self.shared:
+                    buffer.set_arg(k, memoryview(a[start:start + c]))
             for k, o in enumerate(outs):
                 buffer.set_res(k, memoryview(o[start:start + c]))
             evaluate()
@@ -357,9 +370,13 @@ class BatchedFunction:
         if len(inputs) != len(self.sizes_in):
             raise ValueError(f"{self.one.name()} takes {len(self.sizes_in)} inputs, got {len(inputs)}")
         arrays = [np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, s)) for x, s in zip(inputs, self.sizes_in)]
-        N = arrays[0].shape[0]
-        if any(a.shape[0] != N for a in arrays):
-            raise ValueError(f"inputs with different numbers of points: {[a.shape[0] for a in arrays]}")
+        for k in self.shared:
+            if arrays[k].shape[0] != 1:
+                raise ValueError(f"{self.one.name()}: input {k} is shared by the points: {self.sizes_in[k]} values")
+        points = [a.shape[0] for k, a in enumerate(arrays) if k not in self.shared]
+        N = points[0]
+        if any(n != N for n in points):
+            raise ValueError(f"inputs with different numbers of points: {points}")
         if out is None:
             outs = [np.empty((N, s)) for s in self.sizes_out]
         else:
@@ -391,9 +408,12 @@ class BatchedFunction:
         m = N % c
         if m:
             start = N - m
-            for pad, a in zip(self._pad_in, arrays):
-                pad[:m] = a[start:]
-                pad[m:] = a[N - 1]
+            for k, (pad, a) in enumerate(zip(self._pad_in, arrays)):
+                if k in self.shared:
+                    pad[:] = a
+                else:
+                    pad[:m] = a[start:]
+                    pad[m:] = a[N - 1]
             self._run(0, self._pad_in, self._pad_out, [0])
             for o, pad in zip(outs, self._pad_out):
                 o[start:] = pad[:m]

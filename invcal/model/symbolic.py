@@ -86,13 +86,21 @@ def perturbation(delta):
     return ca.vertcat(ca.horzcat(rotation_from_rotvec(delta[3:6]), delta[0:3]), ca.horzcat(0, 0, 0, 1))
 
 
-def dh_function(robot, name="fk", frames=False):
+def frame_inputs():
+    """``(base, tool)`` symbols (16 each: a 4 x 4 frame row-major, mm) and the two 4 x 4 frames they make."""
+    b, t = ca.SX.sym("base_rowmajor", 16), ca.SX.sym("tool_rowmajor", 16)
+    return (b, t), (ca.reshape(b, 4, 4).T, ca.reshape(t, 4, 4).T)
+
+
+def dh_function(robot, name="fk", frames=False, frames_in=False):
     """CasADi ``Function`` ``name(q, dk) -> T`` of a :class:`~invcal.DHRobot`.
 
     ``dk`` are errors (layout of :mod:`invcal.model.parameters`) added to the
     robot's parameters: ``4 n`` D-H errors, or with ``frames`` ``4 n + 12``
     D-H, base and tool errors. ``T`` is the 4 x 4 end frame
     ``B A_1 ... A_n X`` in world coordinates (mm), as :meth:`~invcal.DHRobot.fk`.
+    With ``frames_in`` the base and tool are inputs too (``name(q, dk, base, tool)``, each row-major 16),
+    not the robot's numbers: one function serves the robot under any registration.
     """
     n = robot.n
     n_dh = N_COLUMNS * n
@@ -112,13 +120,17 @@ def dh_function(robot, name="fk", frames=False):
             )
         )
     T = dh_chain(q, table)
-    base, tool = ca.DM(robot.base), ca.DM(robot.tool)
+    if frames_in:
+        inputs, (base, tool) = frame_inputs()
+    else:
+        inputs, (base, tool) = (), (ca.DM(robot.base), ca.DM(robot.tool))
     if frames:
         base = ca.mtimes(base, perturbation(dk[n_dh : n_dh + 6]))
         tool = ca.mtimes(tool, perturbation(dk[n_dh + 6 : n_dh + 12]))
-    if frames or robot.has_frames:
+    if frames or robot.has_frames or frames_in:
         T = ca.mtimes(ca.mtimes(base, T), tool)
-    return ca.Function(name, [q, dk], [T], ["q", "dk"], ["T"])
+    names = ["q", "dk"] + (["base", "tool"] if frames_in else [])
+    return ca.Function(name, [q, dk, *inputs], [T], names, ["T"])
 
 
 def _theta_over_sin(u):
@@ -203,7 +215,7 @@ def axis_motion(axis, s, prismatic):
     return ca.vertcat(ca.horzcat(R, ca.DM.zeros(3, 1)), ca.horzcat(0, 0, 0, 1))
 
 
-def placement_chain(q, chain, dk=None, frames=False):
+def placement_chain(q, chain, dk=None, frames=False, base=None, tool=None):
     """Symbolic frames of a :class:`~invcal.model.chain.SerialChain`, with errors ``dk`` (or none).
 
     Returns ``(joints, end, points)``: each joint's frame before its motion
@@ -212,10 +224,10 @@ def placement_chain(q, chain, dk=None, frames=False):
     end frame (as :meth:`~invcal.model.chain.SerialChain.fk`) and the markers'
     world positions (3 x K; the end point, 3 x 1, without markers). ``dk``:
     errors in the chain's layout (:mod:`invcal.model.chain`), with ``frames``
-    the base and tool or marker errors too.
+    the base and tool or marker errors too. ``base``, ``tool``: 4 x 4 expressions in place of the chain's.
     """
     n, m = chain.n, chain.n_kinematic
-    T = ca.DM(chain.base)
+    T = ca.DM(chain.base) if base is None else base
     if dk is not None and frames:
         T = ca.mtimes(T, perturbation(dk[m : m + 6]))
     joints = []
@@ -229,7 +241,7 @@ def placement_chain(q, chain, dk=None, frames=False):
             joints.append(T)
             s = q[i] + float(chain.offsets[i]) + (dk[7 * i + 6] if dk is not None else 0)
             T = ca.mtimes(T, axis_motion(chain.axes[i], s, bool(chain.prismatic[i])))
-    T = ca.mtimes(T, ca.DM(chain.tool))
+    T = ca.mtimes(T, ca.DM(chain.tool) if tool is None else tool)
     if chain.marker_names:
         points = ca.DM(chain.marker_points.T)
         if dk is not None and frames:
@@ -242,19 +254,22 @@ def placement_chain(q, chain, dk=None, frames=False):
     return joints, T, P
 
 
-def chain_function(chain, name="fk", frames=False):
+def chain_function(chain, name="fk", frames=False, frames_in=False):
     """CasADi ``Function`` ``name(q, dk) -> (T, P)`` of a :class:`~invcal.model.chain.SerialChain`.
 
     ``dk``: errors in the chain's layout (:mod:`invcal.model.chain`), ``7 n + 6``
     or with ``frames`` plus the base's six and the tool's six (three per
     marker on a chain with markers). ``T`` the 4 x 4 end frame as
     :meth:`~invcal.model.chain.SerialChain.fk`; ``P`` (3 x K) the world
-    positions of the K markers, or (3 x 1) the end point without markers (mm).
+    positions of the K markers, or (3 x 1) the end point without markers (mm). ``frames_in``: as
+    :func:`dh_function` (``name(q, dk, base, tool)``).
     """
     q = ca.SX.sym("q", chain.n)
     dk = ca.SX.sym("dk", chain.n_kinematic + (len(chain.frame_error_names()) if frames else 0))
-    _, T, P = placement_chain(q, chain, dk, frames)
-    return ca.Function(name, [q, dk], [T, P], ["q", "dk"], ["T", "P"])
+    inputs, frames_given = frame_inputs() if frames_in else ((), (None, None))
+    _, T, P = placement_chain(q, chain, dk, frames, *frames_given)
+    names = ["q", "dk"] + (["base", "tool"] if frames_in else [])
+    return ca.Function(name, [q, dk, *inputs], [T, P], names, ["T", "P"])
 
 
 def joint_frames(q, robot):
