@@ -48,6 +48,8 @@ class CompiledInverse:
         A point is accepted when its final position and rotation errors are below these (the reference
         solver's defaults).
     chunk : int
+        Points per call of the compiled map: 250, so that a batch of a few hundred points already shares the
+        machine's cores (a point takes about a microsecond and a half; a chunk is one thread's share).
 
     Attributes
     ----------
@@ -55,7 +57,7 @@ class CompiledInverse:
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
     """
 
-    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=1000):
+    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250):
         self.robot = robot
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
         self._batched = BatchedFunction(newton_inverse_function(robot, steps, self.tol_mm, self.tol_rad), chunk)

@@ -349,6 +349,11 @@ def _success_status(comp) -> str:
     return "converged" if isinstance(comp, BatchedOptimisation) else "ok"
 
 
+#: ``OnePose``'s tuple constructor without the keyword handling of its ``__new__`` (a third of a microsecond
+#: on the fast path).
+_one_pose = tuple.__new__
+
+
 class RealtimeCompensator:
     """A fitted compensator, one pose per call, at control-loop latency.
 
@@ -410,24 +415,25 @@ class RealtimeCompensator:
         T_measured : array_like, shape (4, 4), optional
             The pose measured at ``q0``: needed by the measurement-based optimisation.
         """
-        if type(T_desired) is not np.ndarray or T_desired.dtype != np.float64:  # the common case costs nothing
+        if T_desired.__class__ is not np.ndarray:  # arrays (of any real dtype) are copied in below as they are
             T_desired = np.asarray(T_desired, dtype=float)
-        if type(q0) is not np.ndarray or q0.dtype != np.float64:
+        if q0.__class__ is not np.ndarray:
             q0 = np.asarray(q0, dtype=float)
         if T_desired.shape != (4, 4) or q0.shape != (self.n,):
             raise ValueError(f"need T_desired (4, 4) and q0 ({self.n},), got {T_desired.shape} and {q0.shape}")
         if self.measured:
             if T_measured is None:
                 raise ValueError("the measurement-based optimisation needs T_measured, the pose measured at q0")
-            T_measured = np.asarray(T_measured, dtype=float)
+            if T_measured.__class__ is not np.ndarray:
+                T_measured = np.asarray(T_measured, dtype=float)
             if T_measured.shape != (4, 4):
                 raise ValueError(f"need T_measured (4, 4), got {T_measured.shape}")
             self._M4[...] = T_measured
-        self._T4[...] = T_desired
+        self._T4[...] = T_desired  # into float64 (a non-numeric array raises here, as np.asarray would)
         self._q0[...] = q0
         self._eval()
         if self._ok[0] == 1.0:
-            return OnePose(self._q.copy(), True, self.status_ok, True)
+            return _one_pose(OnePose, (self._q.copy(), True, self.status_ok, True))
         extra = (T_measured[None],) if self.measured else ()
         res = self.compensator.compensate(T_desired[None], q0[None], *extra)
         return OnePose(res.q[0], bool(res.success[0]), str(res.status[0]), False)
