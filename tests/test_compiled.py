@@ -169,6 +169,9 @@ def test_batched_function_with_shared_inputs_is_the_per_point_function(rng):
     np.testing.assert_allclose(Y2, np.array([np.asarray(f(xi, 2 * P)).ravel() for xi in X]), rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match="shared by the points"):
         batched(X, np.tile(P, (43, 1)))
+    for bad in ((0, 1), (2,), (-1,)):  # all inputs, or one it does not have
+        with pytest.raises(ValueError, match="must be some, not all"):
+            BatchedFunction(f, chunk=8, shared=bad)
 
 
 def two_inputs():
@@ -224,6 +227,40 @@ def test_vector_cosine_and_sine_of_nan_and_inf_are_nan():
     bad = ~np.isfinite(x)
     assert np.isnan(c[bad]).all() and np.isnan(s[bad]).all()
     np.testing.assert_allclose(c[~bad], np.cos(x[~bad]), rtol=0, atol=VECTOR_TRIG_ATOL)
+
+
+def test_cosine_and_sine_refuse_overlapping_outputs(rng):
+    x = rng.uniform(-1.0, 1.0, 8)
+    with pytest.raises(ValueError, match="overlap"):
+        cos_sin(x, x, np.empty(8))
+    out = np.empty(16)
+    with pytest.raises(ValueError, match="overlap"):
+        cos_sin(x, out[:8], out[4:12])
+
+
+@needs_compiler
+def test_a_corrupt_cosine_sine_library_is_built_again(own_cache):
+    """The kernel's library replaced by garbage (a truncated copy, another program) is removed and rebuilt by
+    the next process that needs it (in a fresh process: this one may hold the library loaded already)."""
+    if compiled._cos_sin_kernel() is None:
+        pytest.skip("no AVX2 or no libmvec: cos_sin is numpy's")
+    code = ("import numpy as np; from invcal.model import compiled; "
+            "c, s = compiled.cos_sin(np.linspace(-3, 3, 11)); assert compiled.cos_sin_compiled(); "
+            "assert np.abs(c - np.cos(np.linspace(-3, 3, 11))).max() < 1e-15; "
+            "print([e[2] for e in compiled.EVENTS if e[0] == 'cos_sin'])")
+    env = {**os.environ, compiled.CACHE: str(own_cache)}
+    env.pop(compiled.SWITCH, None)
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.strip() == "['compiled']"
+    (library,) = own_cache.glob("cos_sin_*.so")
+    library.write_bytes(b"not a shared library")
+    again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.strip() == "['compiled']"  # not loaded: built again
+    assert library.read_bytes()[:4] == b"\x7fELF"
+    third = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert third.stdout.strip() == "['loaded']", third.stderr
 
 
 def test_cosine_and_sine_with_compilation_off_are_numpys_exactly(monkeypatch, rng):

@@ -22,7 +22,7 @@ from invcal.compensate.hopfield import _modes, hopfield_stable_state
 from invcal.compensate.linalg import spd_solve
 from invcal.compensate.newton import NewtonRaphson, condition_number_1
 from invcal.compensate.pisigma import PiSigma, wrap_angle
-from invcal.compensate.realtime import RealtimeCompensator
+from invcal.compensate.realtime import OnePose, RealtimeCompensator
 from invcal.measure.paths import singular_path
 from invcal.model import kinematics
 from invcal.study import pipeline
@@ -126,6 +126,7 @@ def test_realtime_path_returns_what_the_batched_compensator_returns(calibration,
     ref = comp.compensate(T, q0, M) if method == "optimisation" else comp.compensate(T, q0)
     fast = RealtimeCompensator(comp)
     out = [fast(T[k], q0[k], M[k]) for k in range(idx.size)]
+    assert all(isinstance(o, OnePose) and len(o) == len(OnePose._fields) for o in out)  # made without __new__
     assert all(o.fast for o in out)  # every test pose is one the compiled expression accepts
     assert [o.status for o in out] == list(ref.status)
     # networks: the same formula, rounding only; Newton-type methods: both iterate to 1e-9 mm,

@@ -796,6 +796,26 @@ def compiled_case(kind, seed, N=300):
 
 
 @needs_compiler
+@pytest.mark.parametrize("kind", ["dh-cmm", "dh-tracker"])
+def test_compiled_rows_without_frame_errors_give_the_numpy_rows_objective(kind, compilation_on):
+    """As the test above with ``frames=False``: the D-H errors alone, the base and tool fixed (a tool point for
+    the tracker); the compiled rows still take them as inputs. Tolerance 1e-9 relative, as above."""
+    model, q, T, w, _, position_only = compiled_case(kind, 90, N=200)
+    allowed = np.ones(len(model.error_names(False)), dtype=bool)
+    free = select_free(model, q, w, False, allowed).free
+    scale = parameter_scales(model, False)[free]
+    numpy_rows, compiled_rows = (BatchedObjective(model, q, T, w, free, scale, False, position_only, compiled=c)
+                                 for c in (False, True))
+    assert compiled_rows.compiled and not numpy_rows.compiled
+    x = np.random.default_rng(3).normal(0.0, X_SD, scale.size)
+    f, g, H = numpy_rows.derivatives(x)
+    fc, gc, Hc = compiled_rows.derivatives(x)
+    assert fc == pytest.approx(f, rel=1e-9)
+    np.testing.assert_allclose(gc, g, rtol=0, atol=1e-9 * np.abs(g).max())
+    np.testing.assert_allclose(Hc, H, rtol=0, atol=1e-9 * np.abs(H).max())
+
+
+@needs_compiler
 @pytest.mark.parametrize("kind", COMPILED_CASES)
 @pytest.mark.parametrize("loss", ["l2", "cauchy"])
 def test_compiled_rows_give_the_numpy_rows_objective(kind, loss, compilation_on):
@@ -851,6 +871,8 @@ def test_identify_with_compiled_rows_gives_the_numpy_rows_errors(hayati, case, c
     numpy_result = identify(hayati, meas, frames=True, hessian="gauss-newton", **options)
     compiled_result = identify(hayati, meas, frames=True, hessian="gauss-newton", compiled_rows=True, **options)
     assert numpy_result.extra["rows"] == "numpy" and compiled_result.extra["rows"] == "compiled C"
+    bfgs = identify(hayati, meas, frames=True, hessian="gauss-newton", method="bfgs", compiled_rows=True, **options)
+    assert bfgs.extra["rows"] == "compiled C"  # the BFGS path records it too
     for result in (numpy_result, compiled_result):
         assert result.success and result.status == "Solve_Succeeded"
     np.testing.assert_array_equal(compiled_result.free, numpy_result.free)
@@ -862,14 +884,16 @@ def test_identify_with_compiled_rows_gives_the_numpy_rows_errors(hayati, case, c
 
 
 @needs_compiler
-def test_compiled_rows_near_a_half_turn_are_the_numpy_rows(compilation_on):
-    """A row whose measured orientation is a turn of π - 1e-6 from the model's: the symbolic rotation vector
-    clamps ``1 - cos θ`` below 2 - 1e-9 there (so its rotation error comes out wrong), and such rows are handed
-    to numpy; the objective with the row equals the numpy path's (1e-9 relative, as above) and has its size."""
+@pytest.mark.parametrize("gap", [1e-6, 1e-4, 3e-3])
+def test_compiled_rows_near_a_half_turn_are_the_numpy_rows(compilation_on, gap):
+    """A row whose measured orientation is a turn of π - ``gap`` from the model's: the symbolic rotation vector
+    clamps ``1 - cos θ`` below 2 - 1e-9 (π - 4.5e-5) and loses digits nearer than ~1e-3 rad, so rows within
+    :data:`least_squares.NEAR_PI_RAD` of π are handed to numpy; the objective with the row equals the numpy
+    path's (1e-9 relative, as above) and has its size."""
     model, q, T, w, free, position_only = compiled_case("dh-cmm", 81, N=50)
     T = T.copy()
     axis = np.array([0.48, -0.6, 0.64])
-    T[7, :3, :3] = matrix_from_rotvec((np.pi - 1e-6) * axis) @ model.fk(q[7])[:3, :3]
+    T[7, :3, :3] = matrix_from_rotvec((np.pi - gap) * axis) @ model.fk(q[7])[:3, :3]
     scale = parameter_scales(model, True)[free]
     numpy_rows, compiled_rows = (BatchedObjective(model, q, T, w, free, scale, True, compiled=c)
                                  for c in (False, True))
@@ -879,11 +903,12 @@ def test_compiled_rows_near_a_half_turn_are_the_numpy_rows(compilation_on):
     e, u = (np.asarray(v).ravel() for v in f(q[7], T[7].ravel(), np.zeros(len(free)), model.base.ravel(),
                                              model.tool.ravel()))
     assert u[0] > least_squares.NEAR_PI_U
-    assert abs(np.linalg.norm(e[3:]) - (np.pi - 1e-6)) > 1e-3
+    if gap < 4.5e-5:  # inside the clamp: the compiled rotation error itself is wrong
+        assert abs(np.linalg.norm(e[3:]) - (np.pi - gap)) > 1e-3
     for x in (np.zeros(scale.size), np.full(scale.size, 1e-6)):
         f_np, g_np, H_np = numpy_rows.derivatives(x)
         f_c, g_c, H_c = compiled_rows.derivatives(x)
-        assert f_np > 0.5 * w[3] * (np.pi - 1e-3) ** 2 / q.shape[0]  # the half turn's row dominates f
+        assert f_np > 0.5 * w[3] * (np.pi - 2 * gap) ** 2 / q.shape[0]  # the half turn's row dominates f
         assert f_c == pytest.approx(f_np, rel=1e-9)
         np.testing.assert_allclose(g_c, g_np, rtol=0, atol=1e-9 * np.abs(g_np).max())
         np.testing.assert_allclose(H_c, H_np, rtol=0, atol=1e-9 * np.abs(H_np).max())

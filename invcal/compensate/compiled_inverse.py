@@ -48,8 +48,9 @@ class CompiledInverse:
         A point is accepted when its final position and rotation errors are below these (the reference
         solver's defaults).
     chunk : int
-        Points per call of the compiled map: 250, so that a batch of a few hundred points already shares the
-        machine's cores (a point takes about a microsecond and a half; a chunk is one thread's share).
+        Points per call of the compiled map: 250, so that a batch of 500 points or more shares two cores (a
+        point takes about a microsecond and a half; whole chunks are the threads' shares, the partial last
+        one runs after them).
 
     Attributes
     ----------

@@ -27,13 +27,13 @@ the residuals and their Jacobian come instead from the same residual written
 in CasADi and differentiated by it, compiled to C (:func:`rows_function`,
 :mod:`invcal.model.compiled`, two threads; cached on disk, keyed by the robot
 and not by its registration); with compilation off or failing, the numpy
-path. Tests hold the two to each other. It is not the default: measured on
-the 2-core development machine (``benchmarks/run.py``,
-``identification_jacobian``), the compiled rows take about 0.6 of the numpy
-rows' time, but an objective evaluation only about 0.85 of it (the reduction
-to ``g`` and ``H`` is the same), and ``invcal identify`` on 20,000 and 100,000
-poses took as long either way (the rows are about a third of its time; the
-rest reads, registers and analyses), while a first run compiles for about 4 s.
+path. Tests hold the two to each other. It is not the default: in
+``benchmarks/run.py``'s ``identification_jacobian`` rows the compiled rows
+take less time than numpy's (0.72 of it in the run of ``results/benchmarks.md``)
+but a whole objective evaluation does not (0.99: the reduction to ``g`` and
+``H`` is the same), and ``invcal identify`` on 20,000 and 100,000 poses was
+not faster with them (three alternating runs each on the 2-core development
+machine), while a first run compiles for about 3 s (the ``compile`` rows).
 
 IPOPT reaches it through CasADi callbacks (:class:`ObjectiveCallback`):
 IPOPT stays the solver, CasADi its interface, and its stopping test is on
@@ -151,9 +151,13 @@ def residual_jacobian(robot, q, T, frames=False, marker=None, position_only=Fals
     return e, J
 
 
-#: Rows whose rotation error is within about 4.5e-5 rad of π (``1 - cos θ`` above this) are evaluated by numpy:
-#: the symbolic rotation vector clamps its argument there (:func:`invcal.model.symbolic.pose_error`).
-NEAR_PI_U = 2.0 - 1e-9
+#: Rows whose rotation error is within this of π (rad) are evaluated by numpy: the symbolic rotation vector
+#: (:func:`invcal.model.symbolic.pose_error`) clamps its argument within 4.5e-5 rad of π and, nearer than about
+#: 1e-3 rad, loses digits in ``sqrt(u (2 - u))`` (``u = 1 - cos θ``, whose ``2 - u`` carries ~2e-16 of rounding:
+#: ~1e-9 rad at π - 1e-3); at π - 0.01 that rounding is below 1e-12 rad.
+NEAR_PI_RAD = 0.01
+#: :data:`NEAR_PI_RAD` as ``1 - cos θ``.
+NEAR_PI_U = 1.0 + float(np.cos(NEAR_PI_RAD))
 
 
 def rows_function(model, frames=False, position_only=False, jacobian=True) -> ca.Function:
@@ -206,6 +210,17 @@ def rows_function(model, frames=False, position_only=False, jacobian=True) -> ca
     kind = ("position" if position_only else "pose") + ("_frames" if frames else "")
     return ca.Function(f"identification_{kind}_{'jacobian' if jacobian else 'residual'}",
                        [q, measured, dk, base, tool], outputs, ["q", "measured", "dk", "base", "tool"], names)
+
+
+def compiled_rows(model, frames, position_only):
+    """``(residual, residual and Jacobian)`` of :func:`rows_function` as :class:`~invcal.model.compiled.BatchedFunction`
+    (dk, base and tool shared by the rows), made once per model and options and kept in the model's CasADi
+    cache: every solve of one ``identify`` (its adaptive rounds) reuses them."""
+    key = ("identification_rows", bool(frames), bool(position_only))
+    if key not in model._casadi:
+        model._casadi[key] = tuple(compiled_c.BatchedFunction(rows_function(model, frames, position_only, jac),
+                                                              shared=(2, 3, 4)) for jac in (False, True))
+    return model._casadi[key]
 
 
 class BatchedObjective:
@@ -265,8 +280,7 @@ class BatchedObjective:
         self._derivatives = (None, None)
         self._functions = None
         if compiled and self.marker is None and compiled_c.enabled():
-            functions = tuple(compiled_c.BatchedFunction(rows_function(model, frames, position_only, jac),
-                                                         shared=(2, 3, 4)) for jac in (False, True))
+            functions = compiled_rows(model, frames, position_only)
             if all(f.compiled for f in functions):  # a fallback (no compiler) would only be slower
                 self._functions = functions
                 self._measured = np.ascontiguousarray(

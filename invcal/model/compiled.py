@@ -249,15 +249,14 @@ def _cos_sin_kernel():
                 EVENTS.append(("cos_sin", f"compile failed: {exc}", "fallback", 0.0))
                 return None
         try:
-            lib = ctypes.CDLL(str(library))
-        except OSError as exc:  # truncated, foreign or corrupt: removed, and built once more
+            function = ctypes.CDLL(str(library)).invcal_cos_sin
+        except (OSError, AttributeError) as exc:  # truncated, foreign or corrupt: removed, and built once more
             library.unlink(missing_ok=True)
             if attempt == "compiled":
                 EVENTS.append(("cos_sin", f"load failed: {exc}", "fallback", 0.0))
                 return None
             continue
         EVENTS.append(("cos_sin", key, attempt, time.perf_counter() - t0))
-        function = lib.invcal_cos_sin
         function.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         function.restype = None
         return function
@@ -328,7 +327,10 @@ class BatchedFunction:
         self.chunk = int(chunk)
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
-        self.shared = tuple(sorted(int(i) for i in shared))
+        self.shared = tuple(sorted({int(i) for i in shared}))
+        if any(not 0 <= i < function.n_in() for i in self.shared) or len(self.shared) == function.n_in():
+            raise ValueError(f"{function.name()}: shared inputs {list(shared)} must be some, not all, of its "
+                             f"{function.n_in()} inputs")
         self.mapped = compile_function(function.map(f"map{self.chunk}_{function.name()}", "serial", self.chunk,
                                                     list(self.shared), []))
         self.compiled = is_compiled(self.mapped)
@@ -369,10 +371,11 @@ class BatchedFunction:
     def _call(self, inputs, out):
         if len(inputs) != len(self.sizes_in):
             raise ValueError(f"{self.one.name()} takes {len(self.sizes_in)} inputs, got {len(inputs)}")
-        arrays = [np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, s)) for x, s in zip(inputs, self.sizes_in)]
         for k in self.shared:
-            if arrays[k].shape[0] != 1:
-                raise ValueError(f"{self.one.name()}: input {k} is shared by the points: {self.sizes_in[k]} values")
+            if np.size(inputs[k]) != self.sizes_in[k]:
+                raise ValueError(f"{self.one.name()}: input {k} is shared by the points: {self.sizes_in[k]} values, "
+                                 f"got {np.size(inputs[k])}")
+        arrays = [np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, s)) for x, s in zip(inputs, self.sizes_in)]
         points = [a.shape[0] for k, a in enumerate(arrays) if k not in self.shared]
         N = points[0]
         if any(n != N for n in points):
