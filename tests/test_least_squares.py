@@ -708,6 +708,80 @@ def test_a_ctrl_c_inside_an_evaluation_off_the_main_thread_is_raised(hayati, cli
     assert isinstance(seen.get("raised"), KeyboardInterrupt), seen
 
 
+def test_after_a_failure_every_evaluation_fails_and_the_first_is_kept():
+    model, q, T, w, free, position_only = compiled_case("dh-tracker", 4, N=30)
+    objective = BatchedObjective(model, q, T, w, free, parameter_scales(model, True)[free], True, position_only)
+    x = np.zeros(int(free.sum()))
+    objective.value(x)
+    first = KeyboardInterrupt()
+    objective.fail(first)
+    objective.fail(RuntimeError("a second one"))
+    assert objective.failure is first
+    for evaluate in (objective.value, objective.derivatives):
+        with pytest.raises(RuntimeError, match="an earlier evaluation raised KeyboardInterrupt"):
+            evaluate(x + 1.0)  # a new point: not the cached value
+
+
+def test_a_ctrl_c_during_a_solve_marks_the_objective_failed():
+    """The signal watch of a solve calls its hook at the SIGINT (the batched engine's objective then fails
+    every later evaluation), before the KeyboardInterrupt it raises."""
+    import signal
+
+    from invcal.identify.identification import _InterruptWatch
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("another SIGINT handler is installed: the watch leaves it alone")
+    calls = []
+    with pytest.raises(KeyboardInterrupt):
+        with _InterruptWatch(lambda: calls.append("interrupted")):
+            signal.raise_signal(signal.SIGINT)
+    assert calls == ["interrupted"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+
+
+@pytest.mark.parametrize("raised", [KeyboardInterrupt, RuntimeError])
+def test_a_failed_evaluation_stops_a_solve_that_would_never_end(hayati, cli_options, monkeypatch, raised):
+    """IPOPT with tolerances it can never meet (as the CLI's Ctrl-C test): an exception raised inside a value
+    evaluation at a trial point is raised by ``identify`` soon after, not after IPOPT's ten million iterations
+    (IPOPT stops at it here; and every later evaluation would fail too, :meth:`BatchedObjective.fail`)."""
+    import threading
+
+    meas = simulated_cmm(200, 53)
+    plain = BatchedObjective._value_at
+    calls = {"n": 0}
+
+    def failing(self, x):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise raised("on purpose")
+        return plain(self, x)
+
+    real = ca.nlpsol
+
+    def never_converging(name, plugin, nlp, opts):
+        opts = dict(opts, **{"ipopt.tol": 1e-300, "ipopt.acceptable_iter": 0, "ipopt.max_iter": 10**7,
+                             "ipopt.tiny_step_tol": 0.0, "ipopt.tiny_step_y_tol": 0.0})
+        return real(name, plugin, nlp, opts)
+
+    monkeypatch.setattr(BatchedObjective, "_value_at", failing)
+    monkeypatch.setattr(ca, "nlpsol", never_converging)
+    weights, options = cli_options(hayati, meas)
+    seen = {}
+
+    def run():
+        try:
+            seen["result"] = identify(hayati, meas, weights, **options)
+        except BaseException as exc:
+            seen["raised"] = exc
+
+    worker = threading.Thread(target=run, daemon=True)  # daemon: a hang fails the test instead of the run
+    worker.start()
+    worker.join(timeout=60)
+    assert not worker.is_alive(), "the solve went on after the failed evaluation"
+    assert isinstance(seen.get("raised"), raised), seen
+    assert calls["n"] == 3  # the failing evaluation was the last the objective computed
+
+
 @pytest.mark.parametrize("method", ["ipopt", "bfgs"])
 def test_identify_command_records_what_stopped_the_solve(tmp_path, method):
     """``invcal identify`` (batched engine by default) writes the stopping test in summary.json and report.md,

@@ -516,7 +516,14 @@ class _InterruptWatch:
     warning off stderr, and raises ``KeyboardInterrupt`` after the solve
     (where another SIGINT handler is installed, it recognises the interrupt
     by CasADi's warning instead). Elsewhere it does nothing.
+
+    ``on_interrupt``: called at the SIGINT, before the ``KeyboardInterrupt``: the batched engine's objective
+    then fails every later evaluation (:meth:`~invcal.identify.least_squares.BatchedObjective.fail`), so the
+    solve stops even when the interrupt lands in its Python callbacks, which IPOPT would step back from.
     """
+
+    def __init__(self, on_interrupt=None):
+        self.on_interrupt = on_interrupt
 
     def __enter__(self):
         self.interrupted = False
@@ -531,6 +538,8 @@ class _InterruptWatch:
 
     def _on_sigint(self, signum, frame):
         self.interrupted = True
+        if self.on_interrupt is not None:
+            self.on_interrupt()
         raise KeyboardInterrupt
 
     def __exit__(self, exc_type, exc, tb):
@@ -1234,7 +1243,8 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
             options["hess_lag"] = problem.hess_lag
         solver = ca.nlpsol("identification", "ipopt", {"x": problem.x, "f": problem.f}, options)
         t0 = time.perf_counter()
-        with _InterruptWatch():
+        objective = getattr(problem, "objective", None)  # the batched engine's
+        with _InterruptWatch(None if objective is None else lambda: objective.fail(KeyboardInterrupt())):
             sol = solver(x0=x0)
         seconds = time.perf_counter() - t0
         _raise_callback_failure(problem)

@@ -364,13 +364,25 @@ class BatchedObjective:
         """``(f, g (k,), H (k, k))`` at ``x``: the value, the exact gradient, the Gauss-Newton Hessian."""
         return self._recorded(self._derivatives_at, x)
 
+    def fail(self, exc) -> None:
+        """Record ``exc`` as :attr:`failure` (the first one is kept): every later evaluation fails at once.
+
+        IPOPT takes a failed evaluation for a point to step back from and would go on iterating (for ever,
+        if it never converges), so an exception or a Ctrl-C in or around an evaluation would not stop the
+        solve; failing every later evaluation makes IPOPT give up within a few, and the caller raises
+        :attr:`failure`.
+        """
+        if self.failure is None:
+            self.failure = exc
+
     def _recorded(self, evaluate, x):
         """``evaluate(x)``, keeping the first exception in :attr:`failure` before it propagates."""
+        if self.failure is not None:
+            raise RuntimeError(f"an earlier evaluation raised {type(self.failure).__name__}")
         try:
             return evaluate(x)
         except BaseException as exc:  # a Ctrl-C too: off the main thread nothing else would see it
-            if self.failure is None:
-                self.failure = exc
+            self.fail(exc)
             raise
 
     def _value_at(self, x) -> float:
@@ -455,6 +467,15 @@ class _Callback(ca.Callback):
     def _x(self, arg):
         return np.asarray(arg[0], dtype=float).ravel()
 
+    def eval(self, arg):
+        """:meth:`_eval`, an exception anywhere in it (a Ctrl-C in the conversions too) recorded by the
+        objective (:meth:`BatchedObjective.fail`)."""
+        try:
+            return self._eval(arg)
+        except BaseException as exc:
+            self.objective.fail(exc)
+            raise
+
 
 class _Gradient(_Callback):
     """``(x, f) -> ∇fᵀ`` (1 x k): the Jacobian CasADi asks :class:`ObjectiveCallback` for."""
@@ -463,7 +484,7 @@ class _Gradient(_Callback):
         k = objective.scale.size
         super().__init__(objective, name, [(k, 1), (1, 1)], [(1, k)], opts=opts)
 
-    def eval(self, arg):
+    def _eval(self, arg):
         return [ca.DM(self.objective.derivatives(self._x(arg))[1].reshape(1, -1))]
 
 
@@ -477,7 +498,7 @@ class ObjectiveCallback(_Callback):
         self._gradient = None
         super().__init__(objective, name, [(objective.scale.size, 1)], [(1, 1)])
 
-    def eval(self, arg):
+    def _eval(self, arg):
         return [ca.DM(self.objective.value(self._x(arg)))]
 
     def has_jacobian(self):
@@ -499,5 +520,5 @@ class HessianCallback(_Callback):
     def get_sparsity_out(self, i):
         return ca.Sparsity.upper(self.objective.scale.size)
 
-    def eval(self, arg):
+    def _eval(self, arg):
         return [ca.triu(ca.DM(float(arg[2]) * self.objective.derivatives(self._x(arg))[2]))]
