@@ -29,11 +29,11 @@ in CasADi and differentiated by it, compiled to C (:func:`rows_function`,
 and not by its registration); with compilation off or failing, the numpy
 path. Tests hold the two to each other. It is not the default: in
 ``benchmarks/run.py``'s ``identification_jacobian`` rows the compiled rows
-take less time than numpy's (0.72 of it in the run of ``results/benchmarks.md``)
+take less time than numpy's (0.66 of it in the run of ``results/benchmarks.md``)
 but a whole objective evaluation does not (0.99: the reduction to ``g`` and
 ``H`` is the same), and ``invcal identify`` on 20,000 and 100,000 poses was
 not faster with them (three alternating runs each on the 2-core development
-machine), while a first run compiles for about 3 s (the ``compile`` rows).
+machine), while a first run compiles them for 2.2 s (the ``compile`` rows).
 
 IPOPT reaches it through CasADi callbacks (:class:`ObjectiveCallback`):
 IPOPT stays the solver, CasADi its interface, and its stopping test is on
