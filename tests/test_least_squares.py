@@ -326,12 +326,14 @@ def objective_case(kind, seed, N=60):
     0.5 mrad away (weighted residuals ~0.3-1.5 mm at the model); the loss scale is their median there, so
     robust rows lie on both sides of it.
 
-    ``"dh-cmm"`` full poses, ``"dh-tracker"`` a tool point's positions, ``"chain-markers"`` three markers' positions.
+    ``"dh-cmm"`` full poses, ``"dh-tracker"`` a tool point's positions, ``"chain-markers"`` three markers' positions;
+    ``"chain-cmm"``, ``"chain-tracker"``: the chain without markers, full poses or the tool's positions.
     """
     rng = np.random.default_rng(seed)
     model = {"dh-cmm": puma_dh, "dh-tracker": lambda: puma_dh().with_frames(BASE, TOOL, tool_point=True),
+             "chain-cmm": MODELS["chain"], "chain-tracker": MODELS["chain"],
              "chain-markers": MODELS["chain-markers"]}[kind]()
-    position_only = kind != "dh-cmm"
+    position_only = kind not in ("dh-cmm", "chain-cmm")
     q = draw_q(rng, model, N)
     marker = markers_of(rng, model, N)
     true = model.with_errors(draw_errors(rng, model, mm=0.2, rad=5e-4))
@@ -676,24 +678,26 @@ def test_an_error_inside_an_evaluation_is_raised_not_a_bad_point(hayati, cli_opt
     assert calls["n"] >= 4
 
 
-def test_a_ctrl_c_inside_an_evaluation_off_the_main_thread_is_raised(hayati, cli_options, monkeypatch):
-    """Off the main thread no signal watch runs, and CasADi turns an exception in a callback into a failed
-    solve; the batched engine raises the recorded KeyboardInterrupt instead (a worker's interrupt is not a
-    solver failure)."""
-    import threading
-
-    meas = simulated_cmm(200, 52)
+def fail_at_the_third_value(monkeypatch, exception):
+    """``BatchedObjective``'s third value evaluation raises ``exception``; returns the count of evaluations."""
     plain = BatchedObjective._value_at
     calls = {"n": 0}
 
-    def interrupted(self, x):
+    def failing(self, x):
         calls["n"] += 1
         if calls["n"] == 3:
-            raise KeyboardInterrupt
+            raise exception("on purpose")
         return plain(self, x)
 
-    monkeypatch.setattr(BatchedObjective, "_value_at", interrupted)
-    weights, options = cli_options(hayati, meas)
+    monkeypatch.setattr(BatchedObjective, "_value_at", failing)
+    return calls
+
+
+def identify_in_a_thread(hayati, meas, weights, options, timeout=None):
+    """``identify`` run off the main thread: ``{"result" or "raised", "alive"}`` (``alive``: still running after
+    ``timeout`` s; a daemon thread, so a hang fails the test instead of the run)."""
+    import threading
+
     seen = {}
 
     def run():
@@ -702,9 +706,21 @@ def test_a_ctrl_c_inside_an_evaluation_off_the_main_thread_is_raised(hayati, cli
         except BaseException as exc:
             seen["raised"] = exc
 
-    worker = threading.Thread(target=run)
+    worker = threading.Thread(target=run, daemon=True)
     worker.start()
-    worker.join()
+    worker.join(timeout)
+    seen["alive"] = worker.is_alive()
+    return seen
+
+
+def test_a_ctrl_c_inside_an_evaluation_off_the_main_thread_is_raised(hayati, cli_options, monkeypatch):
+    """Off the main thread no signal watch runs, and CasADi turns an exception in a callback into a failed
+    solve; the batched engine raises the recorded KeyboardInterrupt instead (a worker's interrupt is not a
+    solver failure)."""
+    meas = simulated_cmm(200, 52)
+    fail_at_the_third_value(monkeypatch, KeyboardInterrupt)
+    weights, options = cli_options(hayati, meas)
+    seen = identify_in_a_thread(hayati, meas, weights, options)
     assert isinstance(seen.get("raised"), KeyboardInterrupt), seen
 
 
@@ -744,18 +760,8 @@ def test_a_failed_evaluation_stops_a_solve_that_would_never_end(hayati, cli_opti
     """IPOPT with tolerances it can never meet (as the CLI's Ctrl-C test): an exception raised inside a value
     evaluation at a trial point is raised by ``identify`` soon after, not after IPOPT's ten million iterations
     (IPOPT stops at it here; and every later evaluation would fail too, :meth:`BatchedObjective.fail`)."""
-    import threading
-
     meas = simulated_cmm(200, 53)
-    plain = BatchedObjective._value_at
-    calls = {"n": 0}
-
-    def failing(self, x):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise raised("on purpose")
-        return plain(self, x)
-
+    calls = fail_at_the_third_value(monkeypatch, raised)
     real = ca.nlpsol
 
     def never_converging(name, plugin, nlp, opts):
@@ -763,21 +769,10 @@ def test_a_failed_evaluation_stops_a_solve_that_would_never_end(hayati, cli_opti
                              "ipopt.tiny_step_tol": 0.0, "ipopt.tiny_step_y_tol": 0.0})
         return real(name, plugin, nlp, opts)
 
-    monkeypatch.setattr(BatchedObjective, "_value_at", failing)
     monkeypatch.setattr(ca, "nlpsol", never_converging)
     weights, options = cli_options(hayati, meas)
-    seen = {}
-
-    def run():
-        try:
-            seen["result"] = identify(hayati, meas, weights, **options)
-        except BaseException as exc:
-            seen["raised"] = exc
-
-    worker = threading.Thread(target=run, daemon=True)  # daemon: a hang fails the test instead of the run
-    worker.start()
-    worker.join(timeout=60)
-    assert not worker.is_alive(), "the solve went on after the failed evaluation"
+    seen = identify_in_a_thread(hayati, meas, weights, options, timeout=60)
+    assert not seen["alive"], "the solve went on after the failed evaluation"
     assert isinstance(seen.get("raised"), raised), seen
     assert calls["n"] == 3  # the failing evaluation was the last the objective computed
 
@@ -848,24 +843,10 @@ COMPILED_CASES = ["dh-cmm", "dh-tracker", "chain-cmm", "chain-tracker"]
 
 
 def compiled_case(kind, seed, N=300):
-    """``(model, q, T, w, free, position_only)`` as :func:`objective_case`, without markers (the compiled rows'
-    domain); ``chain-*`` the Puma's geometry as a chain with a prismatic third joint, a base and a tool."""
-    if kind.startswith("dh"):
-        model, q, T, w, free, position_only, marker, _ = objective_case(kind, seed, N)
-        assert marker is None
-        return model, q, T, w, free, position_only
-    rng = np.random.default_rng(seed)
-    model = MODELS["chain"]()
-    position_only = kind.endswith("tracker")
-    q = draw_q(rng, model, N)
-    T = model.with_errors(draw_errors(rng, model, mm=0.2, rad=5e-4)).fk(q)
-    T[:, :3, 3] += rng.normal(0.0, 0.01, (N, 3))
-    w = PoseWeights().diagonal()
-    allowed = np.ones(len(model.error_names(True)), dtype=bool)
-    if position_only:
-        T[:, :3, :3] = np.nan
-        w[3:] = 0.0
-    free = select_free(model, q, w, True, allowed).free
+    """``(model, q, T, w, free, position_only)`` of :func:`objective_case` (no markers: the compiled rows'
+    domain)."""
+    model, q, T, w, free, position_only, marker, _ = objective_case(kind, seed, N)
+    assert marker is None
     return model, q, T, w, free, position_only
 
 
