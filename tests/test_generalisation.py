@@ -8,11 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from invcal.measure.chain_simulation import (
-    ChainSimulationConfig,
-    SimulatedChain,
-    plate_points,
-)
+from invcal.measure.chain_simulation import ChainSimulationConfig, SimulatedChain, plate_points
 from invcal.study import generalisation as gen
 
 ROOT = Path(__file__).resolve().parents[1]
