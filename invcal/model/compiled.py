@@ -94,9 +94,14 @@ def compiler():
 def function_key(function: ca.Function) -> str:
     """The cache key of ``function``: SHA-256 of its serialisation, the CasADi version, the compiler and flags."""
     cc = compiler()
+    return _key(function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform,
+                platform.machine())
+
+
+def _key(*parts: str) -> str:
+    """32 hex digits of the SHA-256 of ``parts`` (each ended by a NUL, so no two splits collide)."""
     h = hashlib.sha256()
-    for part in (function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform,
-                 platform.machine()):
+    for part in parts:
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:32]
@@ -133,17 +138,6 @@ def compile_function(function: ca.Function) -> ca.Function:
                       RuntimeWarning, stacklevel=2)
         return _fallback(function, "no compiler")
     name = function.name()
-    key = function_key(function)
-    library = cache_dir() / f"{name}_{key}.so"
-    t0 = time.perf_counter()
-    if library.exists():
-        try:
-            compiled = ca.external(name, str(library))
-        except RuntimeError:  # truncated, foreign or corrupt: removed, and compiled again below
-            library.unlink(missing_ok=True)
-        else:
-            EVENTS.append((name, key, "loaded", time.perf_counter() - t0))
-            return compiled
 
     def generate(build):
         generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -151,21 +145,41 @@ def compile_function(function: ca.Function) -> ca.Function:
         generator.generate(build + os.sep)  # writes <build>/<name>.c
         return Path(build) / f"{name}.c"
 
+    compiled, failure = _cached(name, function_key(function), generate, cc[0], FLAGS, (),
+                                lambda library: ca.external(name, str(library)))
+    if failure is None:
+        return compiled
+    what = "compiling" if failure.startswith("compile") else "loading the compiled"
+    warnings.warn(f"invcal: {what} {name} failed ({failure.split(': ', 1)[1]}); it runs on CasADi's virtual "
+                  "machine", RuntimeWarning, stacklevel=2)
+    return _fallback(function, failure)
+
+
+def _cached(name, key, generate, command, flags, libraries, load):
+    """``(load(library), None)`` for the cached library ``<name>_<key>.so``, built first when it is missing
+    or does not load (truncated, foreign, corrupt: removed); ``(None, reason)`` when building or loading the
+    new one fails (``"compile failed: ..."``, ``"load failed: ..."``). Records the event in :data:`EVENTS`."""
+    library = cache_dir() / f"{name}_{key}.so"
+    t0 = time.perf_counter()
+    if library.exists():
+        try:
+            loaded = load(library)
+        except (RuntimeError, OSError, AttributeError):
+            library.unlink(missing_ok=True)
+        else:
+            EVENTS.append((name, key, "loaded", time.perf_counter() - t0))
+            return loaded, None
     try:
-        _build(cc[0], generate, library, FLAGS)
+        _build(command, generate, library, flags, libraries)
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-        warnings.warn(f"invcal: compiling {name} failed ({exc}); it runs on CasADi's virtual machine",
-                      RuntimeWarning, stacklevel=2)
-        return _fallback(function, f"compile failed: {exc}")
+        return None, f"compile failed: {exc}"
     try:
-        compiled = ca.external(name, str(library))
-    except RuntimeError as exc:
+        loaded = load(library)
+    except (RuntimeError, OSError, AttributeError) as exc:
         library.unlink(missing_ok=True)
-        warnings.warn(f"invcal: loading the compiled {name} failed ({exc}); it runs on CasADi's virtual machine",
-                      RuntimeWarning, stacklevel=2)
-        return _fallback(function, f"load failed: {exc}")
+        return None, f"load failed: {exc}"
     EVENTS.append((name, key, "compiled", time.perf_counter() - t0))
-    return compiled
+    return loaded, None
 
 
 def _build(command, generate, library, flags, libraries=()):
@@ -227,39 +241,21 @@ def _cos_sin_kernel():
     cc = compiler()
     if cc is None or platform.machine() not in ("x86_64", "AMD64") or not _cpu_has_avx2():
         return None
-    h = hashlib.sha256()
-    for part in (_COS_SIN_AVX2, cc[1], " ".join(_COS_SIN_FLAGS + _COS_SIN_LIBS), sys.platform):
-        h.update(part.encode())
-        h.update(b"\0")
-    key = h.hexdigest()[:32]
-    library = cache_dir() / f"cos_sin_{key}.so"
-    t0 = time.perf_counter()
+    key = _key(_COS_SIN_AVX2, cc[1], " ".join(_COS_SIN_FLAGS + _COS_SIN_LIBS), sys.platform)
 
     def generate(build):
         source = Path(build) / "cos_sin.c"
         source.write_text(_COS_SIN_AVX2)
         return source
 
-    for attempt in ("loaded", "compiled"):
-        if attempt == "compiled" or not library.exists():
-            attempt = "compiled"
-            try:
-                _build(cc[0], generate, library, _COS_SIN_FLAGS, _COS_SIN_LIBS)
-            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-                EVENTS.append(("cos_sin", f"compile failed: {exc}", "fallback", 0.0))
-                return None
-        try:
-            function = ctypes.CDLL(str(library)).invcal_cos_sin
-        except (OSError, AttributeError) as exc:  # truncated, foreign or corrupt: removed, and built once more
-            library.unlink(missing_ok=True)
-            if attempt == "compiled":
-                EVENTS.append(("cos_sin", f"load failed: {exc}", "fallback", 0.0))
-                return None
-            continue
-        EVENTS.append(("cos_sin", key, attempt, time.perf_counter() - t0))
-        function.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-        function.restype = None
-        return function
+    function, failure = _cached("cos_sin", key, generate, cc[0], _COS_SIN_FLAGS, _COS_SIN_LIBS,
+                                lambda library: ctypes.CDLL(str(library)).invcal_cos_sin)
+    if failure is not None:
+        EVENTS.append(("cos_sin", failure, "fallback", 0.0))
+        return None
+    function.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    function.restype = None
+    return function
 
 
 def cos_sin_compiled() -> bool:
@@ -290,7 +286,7 @@ def cos_sin(x, c=None, s=None):
             raise ValueError(f"cos_sin: outputs must be C-contiguous float64 arrays of {x.size} values")
     if np.shares_memory(c, s) or np.shares_memory(c, x) or np.shares_memory(s, x):
         raise ValueError("cos_sin: the outputs must not overlap each other or the angles")
-    kernel = _cos_sin_kernel() if cos_sin_compiled() else None
+    kernel = _cos_sin_kernel() if enabled() else None
     if kernel is None:
         np.cos(x, out=c.reshape(x.shape))
         np.sin(x, out=s.reshape(x.shape))
