@@ -329,7 +329,8 @@ def task_inverse(ctx):
     rows.append(row("inverse", "invcal_compiled_batched", Nb, compiled_us, position_residual(T, robot.fk(q_c)),
                     target="<= 2 us/point to 1e-9 mm", target_met=bool(compiled_us <= 2.0 and conv_c.all()
                                                                        and inverse.compiled),
-                    note=f"{'CasADi C' if inverse.compiled else 'NOT compiled (fallback)'}, 4 Newton steps; "
+                    note=f"{'CasADi C' if inverse.compiled else 'NOT compiled (fallback)'}, {inverse.steps} Newton "
+                         f"steps a pass, {inverse.passes} passes at most; "
                          f"fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
                          f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
 

@@ -302,7 +302,7 @@ def test_compiled_inverse_from_nominal_starts_equals_solve_pose():
     engine = CompiledInverse(robot)
     assert engine.compiled
     q, converged, fast = engine.solve(T, q0)
-    # from the nominal joints (a few mm, a few mrad from the actual robot's) four Newton steps suffice
+    # from the nominal joints (a few mm, a few mrad from the actual robot's) three Newton steps suffice
     assert converged.all() and fast.all()
     reached = robot.fk(q)
     assert np.linalg.norm(reached[:, :3, 3] - T[:, :3, 3], axis=1).max() < TOL_MM
@@ -319,7 +319,7 @@ def test_compiled_inverse_hands_hard_points_to_solve_pose():
     T, q0 = area_targets(robot, 60, seed=3)
     far, unreachable = np.arange(10, 13), np.arange(20, 23)
     q0 = q0.copy()
-    q0[far, :3] += 0.5  # half a radian off on the arm joints: four Newton steps fall short
+    q0[far, :3] += 0.5  # half a radian off on the arm joints: two passes of three Newton steps fall short
     T = T.copy()
     T[unreachable, :3, 3] *= 5.0  # about 2.5 m from the base: out of reach
     hard = np.zeros(len(T), dtype=bool)
@@ -332,6 +332,24 @@ def test_compiled_inverse_hands_hard_points_to_solve_pose():
     np.testing.assert_array_equal(converged[hard], ref.converged)
     assert ref.converged[:3].all() and not ref.converged[3:].any()  # far: solved; unreachable: not
     assert converged[~hard].all()
+
+
+@needs_compiler
+def test_compiled_inverse_second_pass_accepts_points_the_first_leaves(rng):
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 300, seed=5)
+    q0 = q0 + 0.05 * rng.standard_normal(q0.shape)  # 0.05 rad off: three steps reach few of them
+    q1, converged1, fast1 = CompiledInverse(robot, passes=1).solve(T, q0)
+    q, converged, fast = CompiledInverse(robot).solve(T, q0)
+    assert fast1.mean() < 0.5 and fast.all()  # the second pass takes them all
+    np.testing.assert_array_equal(q[fast1], q1[fast1])  # the first pass's points are left as they were
+    ref = solve_pose(robot, T, q0)
+    assert ref.converged.all() and converged.all()
+    reached = robot.fk(q)
+    assert np.linalg.norm(reached[:, :3, 3] - T[:, :3, 3], axis=1).max() < TOL_MM
+    np.testing.assert_allclose(q, ref.q, rtol=0, atol=1e-9)  # as in the test above
+    with pytest.raises(ValueError, match="one pass"):
+        CompiledInverse(robot, passes=0)
 
 
 # --------------------------------------------------------------------------- 3. compilation off

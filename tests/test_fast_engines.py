@@ -204,3 +204,39 @@ def test_realtime_optimisation_with_position_only_weights_is_the_batched_solutio
         one = fast(T[k], q0[k])
         assert not one.fast and one.status == batched.status[k]
         np.testing.assert_array_equal(one.q, batched.q[k])
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.05])
+def test_realtime_retry_accepts_the_poses_the_three_step_expression_leaves(calibration, scale):
+    """Three Newton steps leave some poses outside the tolerances (5 % of the test poses from the nominal
+    joints; most of them from starts 0.05 rad off); the six-step retry accepts them, with the batched
+    compensator's answer and status, so none goes to the slow path."""
+    cal = calibration
+    comp = cal.compensators["kinematic_calibration"]
+    idx = cal.data.subsets.test
+    T = cal.data.desired[idx]
+    q0 = cal.data.q_nominal[idx] + scale * np.random.default_rng(0).standard_normal((idx.size, 6))
+    ref = comp.compensate(T, q0)
+    assert ref.success.all()
+    first = RealtimeCompensator(comp, retry_steps=0)
+    assert first.retry_function is None
+    left = np.array([not first(T[k], q0[k]).fast for k in range(idx.size)])
+    assert left.any()  # the retry has poses to accept
+    fast = RealtimeCompensator(comp)
+    assert fast.retry_function is not None
+    out = [fast(T[k], q0[k]) for k in range(idx.size)]
+    assert all(o.fast for o in out)
+    assert [o.status for o in out] == list(ref.status)
+    # both iterate to 1e-9 mm, which pins the joints to ~1e-12 rad (as in the test above)
+    np.testing.assert_allclose(np.array([o.q for o in out]), ref.q, rtol=0, atol=1e-10)
+
+
+def test_realtime_retry_is_for_newton_steps_only(calibration):
+    assert RealtimeCompensator(calibration.compensators["pisigma"]).retry_function is None
+    hybrid = calibration.compensators["hybrid"]
+    from invcal.compensate.optimisation import BatchedOptimisation
+
+    assert isinstance(hybrid.model_compensator, BatchedOptimisation)  # the tuned base: a kinematic calibration
+    assert RealtimeCompensator(hybrid).retry_function is not None
+    with pytest.raises(ValueError, match="newton_steps >= 1"):
+        RealtimeCompensator(calibration.compensators["kinematic_calibration"], newton_steps=0)

@@ -1,15 +1,20 @@
 """The batched inverse (``robot.fk(q) = T``) through compiled C, with the numpy solver as its fallback.
 
 Each point takes ``steps`` Newton steps ``q <- q + J(q)⁻¹ e(q)`` from its
-``q0``, the real-time path's (:func:`invcal.compensate.realtime.newton_solve`:
+``q0`` (a pass), the real-time path's (:func:`invcal.compensate.realtime.newton_solve`:
 ``e = pose_error(T, fk(q))`` in mm and rad, ``J`` the geometric Jacobian,
 ``-∂e/∂q`` up to the rotation vector's Jacobian, which tends to the identity
 as ``e`` tends to 0, so the iteration converges quadratically near the solution).
 The compiled expression (:class:`invcal.model.compiled.BatchedFunction`)
-also returns the final errors; a point whose error is above the tolerances
-(far from its start, near a singularity) is solved again by
+also returns whether the final errors are within the tolerances. A point
+whose are not takes another pass from where the last one left it, up to
+``passes`` in all; one still outside them (far from its start, near a
+singularity) is solved again from its ``q0`` by
 :func:`invcal.compensate.solvers.solve_pose`, the reference engine, whose
-answer and status it then takes.
+answer and status it then takes. Three steps a pass: from the nominal joints
+of the paper's calibration area three reach the tolerances, and the few poses
+that need a fourth pay for a second pass instead of every pose paying for a
+fourth step (a step is about a fifth of a point's time).
 """
 
 from __future__ import annotations
@@ -21,8 +26,10 @@ from ..model.compiled import BatchedFunction
 from .realtime import newton_solve
 from .solvers import solve_pose
 
-#: Newton steps compiled: from a nominal start 1 mm / 1 mrad off, 4 steps reach rounding.
-STEPS = 4
+#: Newton steps compiled (one pass): from a nominal start 1 mm / 1 mrad off, 3 steps reach 1e-9 mm.
+STEPS = 3
+#: Passes at most: a point outside the tolerances after one takes another from where it stopped.
+PASSES = 2
 
 
 def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse") -> ca.Function:
@@ -44,6 +51,9 @@ class CompiledInverse:
     robot : DHRobot or SerialChain
         Six joints.
     steps : int
+        Newton steps per pass.
+    passes : int
+        Passes at most (each only on the points the ones before left outside the tolerances).
     tol_mm, tol_rad : float
         A point is accepted when its final position and rotation errors are below these (the reference
         solver's defaults).
@@ -58,10 +68,13 @@ class CompiledInverse:
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
     """
 
-    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250):
+    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES):
+        if int(passes) < 1 or int(steps) < 1:
+            raise ValueError(f"need at least one step and one pass, got steps={steps}, passes={passes}")
         self.robot = robot
+        self.steps, self.passes = int(steps), int(passes)
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
-        self._batched = BatchedFunction(newton_inverse_function(robot, steps, self.tol_mm, self.tol_rad), chunk)
+        self._batched = BatchedFunction(newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad), chunk)
         self.compiled = self._batched.compiled
 
     def solve(self, T, q0):
@@ -80,13 +93,21 @@ class CompiledInverse:
         converged : ndarray of bool, shape (N,)
             Within the tolerances (the compiled steps', or else the reference solver's verdict).
         fast : ndarray of bool, shape (N,)
-            Accepted from the compiled steps (``False``: solved by :func:`solve_pose`).
+            Accepted from the compiled steps, in any pass (``False``: solved by :func:`solve_pose`).
         """
         T = np.ascontiguousarray(T, dtype=float)
         q0 = np.ascontiguousarray(q0, dtype=float)
         N = T.shape[0]
-        q, ok = self._batched(T.reshape(N, 16), q0)
+        T16 = T.reshape(N, 16)
+        q, ok = self._batched(T16, q0)
         fast = (ok[:, 0] == 1.0) & np.all(np.isfinite(q), axis=1)
+        for _ in range(self.passes - 1):
+            again = np.flatnonzero(~fast & np.all(np.isfinite(q), axis=1))
+            if again.size == 0:
+                break
+            q_again, ok_again = self._batched(T16[again], q[again])
+            q[again] = q_again
+            fast[again] = (ok_again[:, 0] == 1.0) & np.all(np.isfinite(q_again), axis=1)
         converged = fast.copy()
         if not np.all(fast):
             slow = np.flatnonzero(~fast)

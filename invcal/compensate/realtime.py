@@ -46,8 +46,11 @@ optimisation goes to the batched engine (its minimiser does not solve
 
 The expression also computes whether its answer is one the batched
 compensator would accept: the same convergence tolerances, condition and
-pivot limits and correction bound, and finite numbers. Where it is not (a
-pose that needs more Newton steps, one near a singularity), the point is
+pivot limits and correction bound, and finite numbers. Where it is not, an
+optimisation-type compensator (its own or a hybrid's model part) evaluates a
+second compiled expression with more Newton steps (:data:`RETRY_STEPS`);
+where that is not accepted either (a pose far from its start, one near a
+singularity), or the compensator has no Newton steps, the point is
 handed to the batched compensator itself, which gives its own answer and
 status. So a :class:`RealtimeCompensator` returns, for every pose, what the
 batched compensator returns (to rounding: the tests compare them), fast on
@@ -71,11 +74,16 @@ from .optimisation import BatchedOptimisation, KinematicCalibration
 from .pisigma import PiSigma
 from .polynomial import PolynomialCompensator, monomial_terms
 
-#: Newton steps of the optimisation-type compensators. From the nominal joint
-#: values of the paper's calibration area (a few mm, a few degrees off) the
-#: iteration reaches 1e-9 mm in 3 to 4 steps; a pose that needs more goes to
-#: the batched engine.
-NEWTON_STEPS = 4
+#: Newton steps of the optimisation-type compensators' expression. From the
+#: nominal joint values of the paper's calibration area (a few mm, a few
+#: degrees off) the iteration reaches 1e-9 mm in 3 steps, some poses in 4.
+NEWTON_STEPS = 3
+#: Newton steps of their second expression, evaluated only for a pose that the
+#: first leaves outside the tolerances (from the start again: the same
+#: computation, longer); a pose still outside them goes to the batched engine.
+#: Each step is about a fifth of the optimisation expression's time, so three
+#: steps and a rare second try cost less per pose than four steps always.
+RETRY_STEPS = 6
 
 
 class OnePose(NamedTuple):
@@ -89,8 +97,8 @@ class OnePose(NamedTuple):
     status : str
         As the batched compensator's ``CompensationResult.status``.
     fast : bool
-        True when the compiled expression's answer was used, False when the
-        pose was handed to the batched compensator.
+        True when a compiled expression's answer was used (the first or the
+        retry's), False when the pose was handed to the batched compensator.
     """
 
     q: np.ndarray
@@ -331,6 +339,13 @@ def _expression(comp, T, q0, M, measured, steps):
     raise TypeError(f"no real-time form for {type(comp).__name__}")
 
 
+def _newton_based(comp) -> bool:
+    """Whether ``comp``'s expression takes Newton steps (so that more steps can accept more poses)."""
+    if isinstance(comp, Hybrid):
+        return _newton_based(comp.model_compensator)
+    return isinstance(comp, BatchedOptimisation)
+
+
 def _joints(comp) -> int:
     for attribute in ("model", "nominal"):
         if hasattr(comp, attribute):
@@ -368,6 +383,19 @@ class RealtimeCompensator:
         paper's; each call then needs ``T_measured``) or the model-based one.
     newton_steps : int
         Newton steps compiled for the optimisation-type compensators.
+    retry_steps : int, optional
+        Newton steps of their second expression, tried on a pose the first does not accept (0: none, the
+        pose goes to the batched compensator at once).
+
+    Attributes
+    ----------
+    expression, function : casadi.Function
+        ``(T_desired, q0, T_measured)`` to ``(q, ok)``: the SX expression and what evaluates it (its compiled
+        C, or the expression itself with compilation off or no compiler).
+    retry_function : casadi.Function or None
+        The second expression (``retry_steps`` Newton steps), compiled likewise; None without Newton steps.
+    compiled : bool
+        Whether ``function`` is compiled C.
 
     Examples
     --------
@@ -375,7 +403,7 @@ class RealtimeCompensator:
     >>> fast(T_desired, q0).q                                              # doctest: +SKIP
     """
 
-    def __init__(self, compensator, measured=None, newton_steps=NEWTON_STEPS):
+    def __init__(self, compensator, measured=None, newton_steps=NEWTON_STEPS, retry_steps=RETRY_STEPS):
         self.compensator = compensator
         optimisation = isinstance(compensator, BatchedOptimisation) and not isinstance(compensator,
                                                                                         KinematicCalibration)
@@ -385,23 +413,39 @@ class RealtimeCompensator:
         self.measured = bool(optimisation if measured is None else measured)
         self.n = _joints(compensator)
         self.status_ok = _success_status(compensator)
-        Tv, q0, Mv = ca.SX.sym("T_desired", 16), ca.SX.sym("q0", self.n), ca.SX.sym("T_measured", 16)
-        dq, ok = _expression(compensator, _pose_matrix(Tv), q0, _pose_matrix(Mv), self.measured, newton_steps)
-        ok = ok * _finite(dq)
-        self.expression = ca.Function("realtime_" + getattr(compensator, "name", "compensator"), [Tv, q0, Mv],
-                                      [q0 + dq, ok], ["T_desired", "q0", "T_measured"], ["q", "ok"])
-        #: the expression as compiled C (:func:`invcal.model.compiled.compile_function`; the expression
-        #: itself, on CasADi's virtual machine, with compilation off or no compiler)
+        if int(newton_steps) < 1 or int(retry_steps) < 0:
+            raise ValueError(f"need newton_steps >= 1 and retry_steps >= 0, got {newton_steps} and {retry_steps}")
+        self.expression = self._expression(int(newton_steps))
         self.function = compile_function(self.expression)
         self.compiled = is_compiled(self.function)
+        retry = _newton_based(compensator) and int(retry_steps) > 0
+        self.retry_function = compile_function(self._expression(int(retry_steps), "_retry")) if retry else None
         self._T, self._q0, self._M = np.zeros(16), np.zeros(self.n), np.eye(4).ravel()
         self._T4, self._M4 = self._T.reshape(4, 4), self._M.reshape(4, 4)  # views: row-major copies in place
         self._q, self._ok = np.zeros(self.n), np.zeros(1)
-        self._buffer, self._eval = self.function.buffer()
+        self._okv = memoryview(self._ok)  # its element reads as a Python float, faster than numpy's indexing
+        self._q_copy, self._q_shape = self._q.copy, (self.n,)  # looked up once, not per call
+        self._buffers = []  # kept alive: the evaluators point into them
+        self._eval = self._bind(self.function)
+        self._retry = None if self.retry_function is None else self._bind(self.retry_function)
+
+    def _expression(self, steps, suffix=""):
+        Tv, q0, Mv = ca.SX.sym("T_desired", 16), ca.SX.sym("q0", self.n), ca.SX.sym("T_measured", 16)
+        dq, ok = _expression(self.compensator, _pose_matrix(Tv), q0, _pose_matrix(Mv), self.measured, steps)
+        ok = ok * _finite(dq)
+        return ca.Function("realtime_" + getattr(self.compensator, "name", "compensator") + suffix, [Tv, q0, Mv],
+                           [q0 + dq, ok], ["T_desired", "q0", "T_measured"], ["q", "ok"])
+
+    def _bind(self, function):
+        """The evaluator of ``function`` on the instance's arrays (inputs and outputs shared by both
+        expressions: they run one after the other)."""
+        buffer, evaluate = function.buffer()
         for k, array in enumerate((self._T, self._q0, self._M)):
-            self._buffer.set_arg(k, memoryview(array))
-        self._buffer.set_res(0, memoryview(self._q))
-        self._buffer.set_res(1, memoryview(self._ok))
+            buffer.set_arg(k, memoryview(array))
+        buffer.set_res(0, memoryview(self._q))
+        buffer.set_res(1, memoryview(self._ok))
+        self._buffers.append(buffer)
+        return evaluate
 
     def __call__(self, T_desired, q0, T_measured=None) -> OnePose:
         """Compensate one pose.
@@ -419,7 +463,7 @@ class RealtimeCompensator:
             T_desired = np.asarray(T_desired, dtype=float)
         if q0.__class__ is not np.ndarray:
             q0 = np.asarray(q0, dtype=float)
-        if T_desired.shape != (4, 4) or q0.shape != (self.n,):
+        if T_desired.shape != (4, 4) or q0.shape != self._q_shape:
             raise ValueError(f"need T_desired (4, 4) and q0 ({self.n},), got {T_desired.shape} and {q0.shape}")
         if self.measured:
             if T_measured is None:
@@ -432,8 +476,12 @@ class RealtimeCompensator:
         self._T4[...] = T_desired  # into float64 (a non-numeric array raises here, as np.asarray would)
         self._q0[...] = q0
         self._eval()
-        if self._ok[0] == 1.0:
-            return _one_pose(OnePose, (self._q.copy(), True, self.status_ok, True))
+        if self._okv[0] == 1.0:
+            return _one_pose(OnePose, (self._q_copy(), True, self.status_ok, True))
+        if self._retry is not None:
+            self._retry()
+            if self._okv[0] == 1.0:
+                return _one_pose(OnePose, (self._q_copy(), True, self.status_ok, True))
         extra = (T_measured[None],) if self.measured else ()
         res = self.compensator.compensate(T_desired[None], q0[None], *extra)
         return OnePose(res.q[0], bool(res.success[0]), str(res.status[0]), False)

@@ -307,8 +307,8 @@ class BatchedFunction:
         arrays; the last, partial one through padded buffers (its last point repeated, the padding's
         results dropped).
     threads : int, optional
-        Threads sharing the chunks (default ``min(2, cpu count)``); each has its own CasADi buffer and
-        work memory, and the compiled code runs without Python's lock.
+        Threads sharing the chunks (default ``min(2, cpu count)``), each taking the next chunk when it is
+        free; each has its own CasADi buffer and work memory, and the compiled code runs without Python's lock.
     shared : sequence of int, optional
         Inputs that are the same for every point (parameters): given once per call, as ``(size_in(i),)``.
 
@@ -395,10 +395,13 @@ class BatchedFunction:
 
                 self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="invcal-compiled")
                 self._pool_pid = os.getpid()
-            parts = [whole[k::self.threads] for k in range(self.threads)]
-            futures = [self._pool.submit(self._run, k, arrays, outs, part) for k, part in enumerate(parts[1:], 1)]
+            # one iterator shared by the threads: each takes the next chunk when it is free (a list iterator's
+            # next is atomic under the interpreter lock), so a thread that starts late or runs slow (a busy
+            # core) takes fewer chunks instead of holding the call up
+            starts = iter(whole)
+            futures = [self._pool.submit(self._run, k, arrays, outs, starts) for k in range(1, self.threads)]
             try:
-                self._run(0, arrays, outs, parts[0])
+                self._run(0, arrays, outs, starts)
             finally:
                 for f in futures:
                     f.result()
