@@ -44,7 +44,12 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
 ``single_point``
     Latency of one compensation, per method of Table 3, through
     :class:`invcal.compensate.realtime.RealtimeCompensator`, the batched compensators
-    called with one pose, and IPOPT; against the 25 ms cycle.
+    called with one pose, and IPOPT; against the 25 ms cycle. The latency is
+    the median, over 101 loops, of a loop's time per pose (100 test poses),
+    the methods' loops taken in turn.
+    The note gives the share of poses the compiled expressions accepted
+    (``fast path``) and, for the Newton-type compensators, the share that
+    needed the retry.
     ``max_residual_mm``: largest position error on the true robot over the
     test poses.
 ``reproduce``
@@ -330,16 +335,17 @@ def task_inverse(ctx):
                     target="<= 2 us/point to 1e-9 mm", target_met=bool(compiled_us <= 2.0 and conv_c.all()
                                                                        and inverse.compiled),
                     note=f"{'CasADi C' if inverse.compiled else 'NOT compiled (fallback)'}, {inverse.steps} Newton "
-                         f"steps a pass, {inverse.passes} passes at most; "
-                         f"fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
+                         f"steps a pass, {inverse.passes} passes at most; points accepted by each pass "
+                         f"{inverse.accepted_by_pass}; fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
                          f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
 
     realtime = RealtimeCompensator(KinematicCalibration(robot))
     out = [realtime(Tl[k], q0l[k]) for k in range(Nl)]
+    retried = realtime.retries
     loop_us = median_us(lambda: [realtime(Tl[k], q0l[k]) for k in range(Nl)], repeats, Nl)
     rows.append(row("inverse", "invcal_realtime_loop", Nl, loop_us,
                     position_residual(Tl, robot.fk(np.array([o.q for o in out]))),
-                    note=f"fast path {np.mean([o.fast for o in out]):.3f}"))
+                    note=f"fast path {np.mean([o.fast for o in out]):.3f}, retried {retried / Nl:.3f}"))
 
     ipopt = IpoptOptimisation(robot)
     res = ipopt.compensate(Tl, q0l)
@@ -478,7 +484,7 @@ def task_single_point(ctx):
     K, repeats = ctx.size["single_points"], ctx.size["repeats"]
     idx = cal.data.subsets.test[:K]
     T, q0, M = cal.data.desired[idx], cal.data.q_nominal[idx], cal.data.measurements.T[idx]
-    rows = []
+    rows, made = [], []
     for name in pipeline.METHODS[1:]:
         # Table 3's optimisation is IPOPT's (its row below); its real-time form is the batched LM engine's
         comp = cal.fast_optimisation if name == "optimisation" else cal.compensators[name]
@@ -489,7 +495,16 @@ def task_single_point(ctx):
                 raise
             continue
         out = [rt(T[k], q0[k], M[k]) for k in range(K)]
-        us = median_us(lambda: [rt(T[k], q0[k], M[k]) for k in range(K)], repeats, K)
+        made.append((name, rt, out, rt.retries))
+
+    def loop(rt):
+        return lambda: [rt(T[k], q0[k], M[k]) for k in range(K)]
+
+    # a loop over K poses takes well under a millisecond: 101 loops of each method, taken in turn, so that a
+    # slow spell of the machine (other work on its cores) falls on a few loops of every method rather than on
+    # all the loops of one
+    latency = interleaved_us([loop(rt) for _, rt, _, _ in made], max(repeats, 101), K)
+    for (name, rt, out, retried), us in zip(made, latency):
         q = np.array([o.q for o in out])
         batched = median_us(lambda: [cal.compensate(name, idx[k : k + 1]) for k in range(min(K, 20))],
                             max(3, repeats // 3), min(K, 20))
@@ -497,7 +512,9 @@ def task_single_point(ctx):
                         target="<= 5 us", target_met=bool(us <= 5.0 and rt.compiled), speedup=CYCLE_US / us,
                         baseline="25 ms cycle",
                         note=f"{'CasADi C' if rt.compiled else 'NOT compiled (fallback)'}; fast path "
-                             f"{np.mean([o.fast for o in out]):.2f}; batched API on one pose {batched:.0f} us"))
+                             f"{np.mean([o.fast for o in out]):.2f}"
+                             + (f", retried {retried / K:.2f}" if rt.retry_function is not None else "")
+                             + f"; batched API on one pose {batched:.0f} us"))
     ipopt = IpoptOptimisation(cal.ident_ours.robot)
     res = ipopt.compensate(T, q0, M)
     us = median_us(lambda: ipopt.compensate(T, q0, M), max(1, repeats // 5), K)

@@ -298,7 +298,7 @@ def test_compiled_kinematics_with_joint_offsets_frames_and_hayati_equal_the_nump
 @needs_compiler
 def test_compiled_inverse_from_nominal_starts_equals_solve_pose():
     robot = puma560_actual()
-    T, q0 = area_targets(robot, 1234, seed=1)  # 1 whole chunk of 1000 and a padded one of 234
+    T, q0 = area_targets(robot, 1234, seed=1)  # 4 whole chunks of 250 and a padded one of 234
     engine = CompiledInverse(robot)
     assert engine.compiled
     q, converged, fast = engine.solve(T, q0)
@@ -335,21 +335,40 @@ def test_compiled_inverse_hands_hard_points_to_solve_pose():
 
 
 @needs_compiler
-def test_compiled_inverse_second_pass_accepts_points_the_first_leaves(rng):
+def test_compiled_inverse_later_passes_go_on_from_where_the_last_stopped():
+    """Four passes of one step are four steps in one pass: the same points accepted with the same joints (the
+    same operations in the same order; 1e-14 rad allows the compiler another association)."""
     robot = puma560_actual()
     T, q0 = area_targets(robot, 300, seed=5)
-    q0 = q0 + 0.05 * rng.standard_normal(q0.shape)  # 0.05 rad off: three steps reach few of them
-    q1, converged1, fast1 = CompiledInverse(robot, passes=1).solve(T, q0)
-    q, converged, fast = CompiledInverse(robot).solve(T, q0)
-    assert fast1.mean() < 0.5 and fast.all()  # the second pass takes them all
-    np.testing.assert_array_equal(q[fast1], q1[fast1])  # the first pass's points are left as they were
-    ref = solve_pose(robot, T, q0)
-    assert ref.converged.all() and converged.all()
-    reached = robot.fk(q)
-    assert np.linalg.norm(reached[:, :3, 3] - T[:, :3, 3], axis=1).max() < TOL_MM
-    np.testing.assert_allclose(q, ref.q, rtol=0, atol=1e-9)  # as in the test above
+    split = CompiledInverse(robot, steps=1, passes=4)
+    q_split, converged_split, fast_split = split.solve(T, q0)
+    q, converged, fast = CompiledInverse(robot, steps=4, passes=1).solve(T, q0)
+    assert fast.all() and converged.all()
+    assert split.accepted_by_pass[0] == 0  # one step from a few mm off leaves about 1e-3 mm
+    assert sum(split.accepted_by_pass) == fast_split.sum()
+    np.testing.assert_array_equal(fast_split, fast)
+    np.testing.assert_allclose(q_split, q, rtol=0, atol=1e-14)
     with pytest.raises(ValueError, match="one pass"):
         CompiledInverse(robot, passes=0)
+
+
+@needs_compiler
+@pytest.mark.parametrize("scale", [0.05, 0.3])
+def test_compiled_inverse_from_far_starts_gives_solve_poses_answer(rng, scale):
+    """Starts 0.05 and 0.3 rad off: the points the passes accept have solve_pose's joints from the same starts
+    (not another solution of the same pose); the others are solve_pose's own answers."""
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 500, seed=6)
+    q0 = q0 + scale * rng.standard_normal(q0.shape)
+    engine = CompiledInverse(robot)
+    q, converged, fast = engine.solve(T, q0)
+    assert len(engine.accepted_by_pass) == 2 and engine.accepted_by_pass[1] > 0  # the second pass takes some
+    ref = solve_pose(robot, T, q0)
+    np.testing.assert_array_equal(converged, ref.converged)
+    np.testing.assert_allclose(q[fast], ref.q[fast], rtol=0, atol=1e-9)  # as in the first test
+    np.testing.assert_array_equal(q[~fast], ref.q[~fast])
+    reached = robot.fk(q[fast])
+    assert np.linalg.norm(reached[:, :3, 3] - T[fast, :3, 3], axis=1).max() < TOL_MM
 
 
 # --------------------------------------------------------------------------- 3. compilation off

@@ -206,29 +206,79 @@ def test_realtime_optimisation_with_position_only_weights_is_the_batched_solutio
         np.testing.assert_array_equal(one.q, batched.q[k])
 
 
-@pytest.mark.parametrize("scale", [0.0, 0.05])
-def test_realtime_retry_accepts_the_poses_the_three_step_expression_leaves(calibration, scale):
-    """Three Newton steps leave some poses outside the tolerances (5 % of the test poses from the nominal
-    joints; most of them from starts 0.05 rad off); the six-step retry accepts them, with the batched
-    compensator's answer and status, so none goes to the slow path."""
-    cal = calibration
-    comp = cal.compensators["kinematic_calibration"]
+def _poses(cal, method, scale=0.0, seed=0):
+    """``(comp, calls, ref)``: a Newton-type compensator, its test poses as per-call arguments (starts
+    ``scale`` rad off the nominal joints) and the batched compensator's answers."""
     idx = cal.data.subsets.test
-    T = cal.data.desired[idx]
-    q0 = cal.data.q_nominal[idx] + scale * np.random.default_rng(0).standard_normal((idx.size, 6))
-    ref = comp.compensate(T, q0)
-    assert ref.success.all()
-    first = RealtimeCompensator(comp, retry_steps=0)
-    assert first.retry_function is None
-    left = np.array([not first(T[k], q0[k]).fast for k in range(idx.size)])
-    assert left.any()  # the retry has poses to accept
-    fast = RealtimeCompensator(comp)
-    assert fast.retry_function is not None
-    out = [fast(T[k], q0[k]) for k in range(idx.size)]
-    assert all(o.fast for o in out)
-    assert [o.status for o in out] == list(ref.status)
+    T, M = cal.data.desired[idx], cal.data.measurements.T[idx]
+    q0 = cal.data.q_nominal[idx] + scale * np.random.default_rng(seed).standard_normal((idx.size, 6))
+    if method == "optimisation":  # measurement-based: each call takes the measured pose
+        comp = cal.fast_optimisation
+        return comp, [(T[k], q0[k], M[k]) for k in range(idx.size)], comp.compensate(T, q0, M)
+    comp = cal.compensators[method]
+    return comp, [(T[k], q0[k]) for k in range(idx.size)], comp.compensate(T, q0)
+
+
+@pytest.mark.parametrize("method", ["kinematic_calibration", "optimisation", "hybrid"])
+def test_realtime_retry_goes_on_from_where_the_first_expression_stopped(calibration, method):
+    """One step, then three in the retry, is four steps in one expression: the same poses accepted with the
+    same joints (the same operations in the same order; 1e-14 rad allows the compiler another association),
+    which are the batched compensator's."""
+    comp, calls, ref = _poses(calibration, method)
+    split = RealtimeCompensator(comp, newton_steps=1, retry_steps=3)
+    whole = RealtimeCompensator(comp, newton_steps=4, retry_steps=0)
+    out_split, out_whole = [split(*a) for a in calls], [whole(*a) for a in calls]
+    # one step from a few mm off leaves about 1e-3 mm: every pose goes on to the retry
+    assert split.retries == len(calls) and whole.retries == 0
+    assert [o.fast for o in out_split] == [o.fast for o in out_whole]
+    assert sum(o.fast for o in out_split) >= 0.9 * len(calls)
+    np.testing.assert_allclose(np.array([o.q for o in out_split]), np.array([o.q for o in out_whole]), rtol=0,
+                               atol=1e-14)
+    assert [o.status for o in out_split] == list(ref.status)
     # both iterate to 1e-9 mm, which pins the joints to ~1e-12 rad (as in the test above)
-    np.testing.assert_allclose(np.array([o.q for o in out]), ref.q, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.array([o.q for o in out_split]), ref.q, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("scale", [0.05, 0.3])
+def test_realtime_retry_from_far_starts_gives_the_batched_answer(calibration, scale):
+    """Starts 0.05 and 0.3 rad off the nominal joints: the poses the two expressions accept have the batched
+    compensator's joints (not another solution of the same pose), the others are its own answers."""
+    comp, calls, ref = _poses(calibration, "kinematic_calibration", scale, seed=1)
+    fast = RealtimeCompensator(comp)
+    out = [fast(*a) for a in calls]
+    accepted = np.array([o.fast for o in out])
+    assert fast.retries > 0 and accepted.any()
+    assert [o.status for o in out] == list(ref.status)
+    q = np.array([o.q for o in out])
+    np.testing.assert_allclose(q[accepted], ref.q[accepted], rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(q[~accepted], ref.q[~accepted])
+
+
+def test_newton_steps_descend_or_are_not_accepted(rng):
+    """``newton_solve``'s flags against the cost computed by numpy: a step that raises ``Σ w e²`` (and does
+    not end within the tolerances) makes both ``converged`` and ``more`` 0; one that lowers it leaves one of
+    them 1. Starts 0.3 to 1.5 rad off give both kinds."""
+    import casadi as ca
+
+    from invcal import pose_error
+    from invcal.compensate.realtime import newton_solve
+    from invcal.compensate.solvers import WEIGHTS
+
+    robot = puma560()
+    Tv, q0s = ca.SX.sym("T", 16), ca.SX.sym("q0", 6)
+    one_step = ca.Function("f", [Tv, q0s], list(newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0s, 1, 1e-9, 1e-12)))
+    q_true = rng.uniform(-1.0, 1.0, (300, 6))
+    T = robot.fk(q_true)
+    q0 = q_true + rng.uniform(0.3, 1.5, (300, 1)) * rng.standard_normal((300, 6))
+    q1, converged, more = (np.array(x) for x in one_step.map(300)(T.reshape(300, 16).T, q0.T))
+    w = np.array(WEIGHTS)
+    before = np.sum(w * pose_error(T, robot.fk(q0)) ** 2, axis=1)
+    after = np.sum(w * pose_error(T, robot.fk(q1.T)) ** 2, axis=1)
+    rose = after > before * (1 + 1e-12)  # beyond rounding of the two costs
+    fell = after < before * (1 - 1e-12)
+    assert rose.sum() >= 20 and fell.sum() >= 20
+    assert not converged[0, rose].any() and not more[0, rose].any()
+    np.testing.assert_array_equal(converged[0, fell] + more[0, fell], 1)
 
 
 def test_realtime_retry_is_for_newton_steps_only(calibration):
@@ -240,3 +290,5 @@ def test_realtime_retry_is_for_newton_steps_only(calibration):
     assert RealtimeCompensator(hybrid).retry_function is not None
     with pytest.raises(ValueError, match="newton_steps >= 1"):
         RealtimeCompensator(calibration.compensators["kinematic_calibration"], newton_steps=0)
+    with pytest.raises(TypeError):
+        RealtimeCompensator(calibration.compensators["kinematic_calibration"], retry_steps=2.5)

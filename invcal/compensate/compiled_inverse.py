@@ -6,18 +6,23 @@ Each point takes ``steps`` Newton steps ``q <- q + J(q)⁻¹ e(q)`` from its
 ``-∂e/∂q`` up to the rotation vector's Jacobian, which tends to the identity
 as ``e`` tends to 0, so the iteration converges quadratically near the solution).
 The compiled expression (:class:`invcal.model.compiled.BatchedFunction`)
-also returns whether the final errors are within the tolerances. A point
-whose are not takes another pass from where the last one left it, up to
-``passes`` in all; one still outside them (far from its start, near a
-singularity) is solved again from its ``q0`` by
-:func:`invcal.compensate.solvers.solve_pose`, the reference engine, whose
-answer and status it then takes. Three steps a pass: from the nominal joints
-of the paper's calibration area three reach the tolerances, and the few poses
-that need a fourth pay for a second pass instead of every pose paying for a
-fourth step (a step is about a fifth of a point's time).
+also returns whether the final errors are within the tolerances and whether
+every step lowered :func:`~invcal.compensate.solvers.solve_pose`'s cost (the
+reference engine takes only such steps). A point whose steps descended but
+did not reach the tolerances takes another pass from where the last one left
+it, up to ``passes`` in all; any other point outside them (far from its
+start, near a singularity) is solved again from its ``q0`` by
+:func:`~invcal.compensate.solvers.solve_pose`, whose answer and status it
+then takes. Three steps a pass: from the nominal joints of the paper's
+calibration area three reach the tolerances, and the few points that need a
+fourth pay for a second pass instead of every point paying for a fourth step
+(a step is about a fifth of a point's time: ``benchmarks/run.py``'s
+``inverse`` rows give the passes' shares).
 """
 
 from __future__ import annotations
+
+import operator
 
 import casadi as ca
 import numpy as np
@@ -26,21 +31,27 @@ from ..model.compiled import BatchedFunction
 from .realtime import newton_solve
 from .solvers import solve_pose
 
-#: Newton steps compiled (one pass): from a nominal start 1 mm / 1 mrad off, 3 steps reach 1e-9 mm.
+#: Newton steps compiled (one pass): from the nominal joints of the paper's calibration area, 3 steps reach
+#: 1e-9 mm.
 STEPS = 3
-#: Passes at most: a point outside the tolerances after one takes another from where it stopped.
+#: Passes at most: a point outside the tolerances after one (its steps descending) takes another from
+#: where it stopped.
 PASSES = 2
+#: Points per call of the later passes' map.
+RETRY_CHUNK = 16
 
 
 def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse") -> ca.Function:
-    """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), converged)``: the real-time path's Newton steps
-    (:func:`invcal.compensate.realtime.newton_solve`), ``converged`` 1 within ``tol_mm`` and ``tol_rad``."""
+    """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), converged, more)``: the real-time path's Newton
+    steps from ``q0`` (:func:`invcal.compensate.realtime.newton_solve`, the descent checked on
+    :func:`~invcal.compensate.solvers.solve_pose`'s cost): ``converged`` 1 within ``tol_mm`` and ``tol_rad``
+    after descending steps, ``more`` 1 outside them after descending steps."""
     if robot.n != 6:
         raise ValueError(f"the compiled Newton inverse needs 6 joints, the robot has {robot.n}")
     Tv = ca.SX.sym("T", 16)
     q0 = ca.SX.sym("q0", robot.n)
-    q, converged = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
-    return ca.Function(name, [Tv, q0], [q, converged], ["T", "q0"], ["q", "converged"])
+    q, converged, more = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
+    return ca.Function(name, [Tv, q0], [q, converged, more], ["T", "q0"], ["q", "converged", "more"])
 
 
 class CompiledInverse:
@@ -59,23 +70,30 @@ class CompiledInverse:
         solver's defaults).
     chunk : int
         Points per call of the compiled map: 250, so that a batch of 500 points or more shares two cores (a
-        point takes about a microsecond and a half; whole chunks are the threads' shares, the partial last
-        one runs after them).
+        point takes about a microsecond and a half; the threads take whole chunks in turn, the partial last
+        one runs after them). The later passes, on the few points left, go through a map of
+        :data:`RETRY_CHUNK` points, so that they cost about what their points do.
 
     Attributes
     ----------
     compiled : bool
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
+    accepted_by_pass : list of int
+        Points of the last :meth:`solve` accepted by each pass (the rest went to :func:`solve_pose`).
     """
 
     def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES):
-        if int(passes) < 1 or int(steps) < 1:
+        steps, passes = operator.index(steps), operator.index(passes)  # integers only
+        if passes < 1 or steps < 1:
             raise ValueError(f"need at least one step and one pass, got steps={steps}, passes={passes}")
         self.robot = robot
-        self.steps, self.passes = int(steps), int(passes)
+        self.steps, self.passes = steps, passes
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
-        self._batched = BatchedFunction(newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad), chunk)
-        self.compiled = self._batched.compiled
+        one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad)
+        self._batched = BatchedFunction(one, chunk)
+        self._again = BatchedFunction(one, RETRY_CHUNK) if self.passes > 1 else None
+        self.compiled = self._batched.compiled and (self._again is None or self._again.compiled)
+        self.accepted_by_pass = []
 
     def solve(self, T, q0):
         """Solve a batch.
@@ -99,15 +117,21 @@ class CompiledInverse:
         q0 = np.ascontiguousarray(q0, dtype=float)
         N = T.shape[0]
         T16 = T.reshape(N, 16)
-        q, ok = self._batched(T16, q0)
-        fast = (ok[:, 0] == 1.0) & np.all(np.isfinite(q), axis=1)
+        q, ok, more = self._batched(T16, q0)
+        finite = np.all(np.isfinite(q), axis=1)
+        fast = (ok[:, 0] == 1.0) & finite
+        self.accepted_by_pass = [int(fast.sum())]
         for _ in range(self.passes - 1):
-            again = np.flatnonzero(~fast & np.all(np.isfinite(q), axis=1))
+            again = np.flatnonzero((more[:, 0] == 1.0) & finite & ~fast)  # descending so far, not there yet
             if again.size == 0:
                 break
-            q_again, ok_again = self._batched(T16[again], q[again])
+            q_again, ok_again, more_again = self._again(T16[again], q[again])  # on from where they stopped
             q[again] = q_again
-            fast[again] = (ok_again[:, 0] == 1.0) & np.all(np.isfinite(q_again), axis=1)
+            finite[again] = np.all(np.isfinite(q_again), axis=1)
+            accepted = (ok_again[:, 0] == 1.0) & finite[again]
+            fast[again] = accepted
+            more[again] = more_again
+            self.accepted_by_pass.append(int(accepted.sum()))
         converged = fast.copy()
         if not np.all(fast):
             slow = np.flatnonzero(~fast)

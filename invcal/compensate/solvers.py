@@ -59,6 +59,9 @@ import numpy as np
 from ..model.pose import pose_error
 from .base import JOINT_MM_PER_RAD, joint_metric
 
+#: The default diagonal of ``W`` (1/mm², position then rotation): a milliradian weighs as half a millimetre.
+WEIGHTS = (1.0, 1.0, 1.0, 2.5e5, 2.5e5, 2.5e5)
+
 #: Below this rotation angle (rad) the coefficient of ``[r]²`` in ``Jr⁻¹(r)`` is taken from its series.
 SMALL_ANGLE_RAD = 1e-2
 
@@ -178,7 +181,7 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
     q0 : array_like, shape (N, n)
     weights_diag : array_like, shape (6,), optional
         Diagonal of ``W``, non-negative, not all zero; default
-        ``(1, 1, 1, 500², 500², 500²)`` (1/mm²). Zero rotation weights make
+        :data:`WEIGHTS`, ``(1, 1, 1, 500², 500², 500²)`` (1/mm²). Zero rotation weights make
         the targets position-only.
     tol_mm, tol_rad : float
         Converged when the position error is below ``tol_mm`` and the
@@ -194,7 +197,7 @@ def solve_pose(robot, T_target, q0, weights_diag=None, tol_mm=1e-9, tol_rad=1e-1
     T_target = np.asarray(T_target, dtype=float)
     q = np.array(q0, dtype=float)
     N, n = q.shape
-    w = np.array([1.0, 1.0, 1.0, 2.5e5, 2.5e5, 2.5e5]) if weights_diag is None else np.asarray(weights_diag, float)
+    w = np.array(WEIGHTS) if weights_diag is None else np.asarray(weights_diag, float)
     if w.shape != (6,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
         raise ValueError(f"weights_diag must be 6 finite non-negative numbers, not all zero; got {w}")
 

@@ -295,6 +295,22 @@ def cos_sin(x, c=None, s=None):
     return c.reshape(x.shape), s.reshape(x.shape)
 
 
+class _Shared:
+    """An iterator over ``items`` that threads can share: each item is handed out once, under a lock (also
+    without the interpreter lock, on free-threaded Python)."""
+
+    def __init__(self, items):
+        self._items = iter(items)
+        self._lock = threading.Lock()
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        with self._lock:
+            return next(self._items)
+
+
 class BatchedFunction:
     """A one-point function evaluated over many points through a compiled ``map`` over ``chunk`` points.
 
@@ -395,10 +411,9 @@ class BatchedFunction:
 
                 self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="invcal-compiled")
                 self._pool_pid = os.getpid()
-            # one iterator shared by the threads: each takes the next chunk when it is free (a list iterator's
-            # next is atomic under the interpreter lock), so a thread that starts late or runs slow (a busy
-            # core) takes fewer chunks instead of holding the call up
-            starts = iter(whole)
+            # one queue of chunks shared by the threads: each takes the next when it is free, so a thread that
+            # starts late or runs slow (a busy core) takes fewer chunks instead of holding the call up
+            starts = _Shared(whole)
             futures = [self._pool.submit(self._run, k, arrays, outs, starts) for k in range(1, self.threads)]
             try:
                 self._run(0, arrays, outs, starts)
