@@ -45,8 +45,12 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     Latency of one compensation, per method of Table 3, through
     :class:`invcal.compensate.realtime.RealtimeCompensator`, the batched compensators
     called with one pose, and IPOPT; against the 25 ms cycle. The latency is
-    the median, over 101 loops, of a loop's time per pose (100 test poses),
-    the methods' loops taken in turn.
+    the median, over at least 101 loops, of a loop's time per pose (the first
+    ``single_points`` test poses), the methods' loops taken in turn (the
+    order turning each round). A loop calls on the same poses again, so
+    caches and branch predictors are warm: a controller's one call per cycle
+    may take longer. ``kinematic_calibration_4_steps_no_retry``: the step
+    counts' alternative, timed in the same rounds.
     The note gives the share of poses the compiled expressions accepted
     (``fast path``) and, for the Newton-type compensators, the share that
     needed the retry.
@@ -135,13 +139,15 @@ def interleaved_us(funs, rounds, points):
     """Median wall time (µs per point) of each of ``funs``, called in turn ``rounds`` times.
 
     Taking the alternatives in turn, round after round, exposes them to the same load and clock changes,
-    so their ratio is steadier than that of two separate timing loops.
+    so their ratio is steadier than that of two separate timing loops. The order turns by one each round,
+    so that no alternative always follows the same other one (whose leftovers in the caches it would meet).
     """
     times = [[] for _ in funs]
-    for _ in range(max(1, rounds)):
-        for k, fun in enumerate(funs):
+    n = len(funs)
+    for r in range(max(1, rounds)):
+        for k in [(r + j) % n for j in range(n)]:
             t0 = time.perf_counter()
-            fun()
+            funs[k]()
             times[k].append(time.perf_counter() - t0)
     return [1e6 * float(np.median(t)) / points for t in times]
 
@@ -476,7 +482,11 @@ def task_identification(ctx):
 
 def task_single_point(ctx):
     from invcal.compensate.optimisation import IpoptOptimisation
-    from invcal.compensate.realtime import RealtimeCompensator
+    from invcal.compensate.realtime import (
+        NEWTON_STEPS,
+        RETRY_STEPS,
+        RealtimeCompensator,
+    )
     from invcal.evaluate.accuracy import evaluate
     from invcal.study import pipeline
 
@@ -496,6 +506,10 @@ def task_single_point(ctx):
             continue
         out = [rt(T[k], q0[k], M[k]) for k in range(K)]
         made.append((name, rt, out, rt.retries))
+        if name == "kinematic_calibration":
+            # the step counts' decision, measured: four steps and no retry, in the same rounds (no target)
+            four = RealtimeCompensator(comp, newton_steps=4, retry_steps=0)
+            made.append((name + "_4_steps_no_retry", four, [four(T[k], q0[k], M[k]) for k in range(K)], 0))
 
     def loop(rt):
         return lambda: [rt(T[k], q0[k], M[k]) for k in range(K)]
@@ -506,6 +520,12 @@ def task_single_point(ctx):
     latency = interleaved_us([loop(rt) for _, rt, _, _ in made], max(repeats, 101), K)
     for (name, rt, out, retried), us in zip(made, latency):
         q = np.array([o.q for o in out])
+        if name.endswith("_4_steps_no_retry"):
+            rows.append(row("single_point", name, K, us, evaluate(cal.truth, T, q)[0].max(), speedup=CYCLE_US / us,
+                            baseline="25 ms cycle", note=f"the kinematic calibration with 4 Newton steps and no "
+                            f"retry (the default is {NEWTON_STEPS} and {RETRY_STEPS}); fast path "
+                            f"{np.mean([o.fast for o in out]):.2f}"))
+            continue
         batched = median_us(lambda: [cal.compensate(name, idx[k : k + 1]) for k in range(min(K, 20))],
                             max(3, repeats // 3), min(K, 20))
         rows.append(row("single_point", name, K, us, evaluate(cal.truth, T, q)[0].max(),

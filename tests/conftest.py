@@ -98,3 +98,14 @@ def mutate(text, row, column, value):
     fields[header.index(column)] = value
     lines[row] = ",".join(fields)
     return "\n".join(lines) + "\n"
+
+
+def area_targets(robot, count, seed):
+    """``count`` desired poses of the calibration area (as ``benchmarks/run.py``) and their nominal joints."""
+    from invcal.measure.area import CalibrationArea
+
+    area = CalibrationArea()
+    T = area.poses_from_offsets(area.random_offsets(np.random.default_rng(seed), 2 * count, within="grid"))
+    q0, valid = area.commanded_joints(T)
+    assert valid.sum() >= count
+    return T[valid][:count], q0[valid][:count]

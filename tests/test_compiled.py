@@ -24,15 +24,16 @@ import textwrap
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import area_targets
 
-from invcal import puma560
+from invcal import pose_error, puma560
 from invcal.compensate.compiled_inverse import CompiledInverse
 from invcal.compensate.optimisation import KinematicCalibration
 from invcal.compensate.pisigma import PiSigma
 from invcal.compensate.realtime import RealtimeCompensator
 from invcal.compensate.solvers import solve_pose
 from invcal.measure.area import CalibrationArea
-from invcal.model import compiled
+from invcal.model import compiled, symbolic
 from invcal.model.compiled import (
     BatchedFunction,
     compile_function,
@@ -87,15 +88,6 @@ def script(path, body):
     path.write_text("#!/bin/sh\n" + textwrap.dedent(body))
     path.chmod(path.stat().st_mode | stat.S_IXUSR)
     return path
-
-
-def area_targets(robot, count, seed):
-    """``count`` desired poses of the calibration area (as ``benchmarks/run.py``) and their nominal joints."""
-    area = CalibrationArea()
-    T = area.poses_from_offsets(area.random_offsets(np.random.default_rng(seed), 2 * count, within="grid"))
-    q0, valid = area.commanded_joints(T)
-    assert valid.sum() >= count
-    return T[valid][:count], q0[valid][:count]
 
 
 def assert_kinematics_close(T, J, T_ref, J_ref):
@@ -369,6 +361,32 @@ def test_compiled_inverse_from_far_starts_gives_solve_poses_answer(rng, scale):
     np.testing.assert_array_equal(q[~fast], ref.q[~fast])
     reached = robot.fk(q[fast])
     assert np.linalg.norm(reached[:, :3, 3] - T[fast, :3, 3], axis=1).max() < TOL_MM
+
+
+@needs_compiler
+def test_compiled_inverse_refuses_a_newton_path_to_another_solution():
+    """Plain Newton steps (six, unchecked) from starts 0.3 rad off reach, for some points, a solution of the
+    same pose other than solve_pose's from the same start (joints more than 1e-6 rad apart); the compiled
+    passes, which accept descending paths only, hand those points to solve_pose."""
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 3000, seed=7)
+    q0 = q0 + 0.3 * np.random.default_rng(3).standard_normal(q0.shape)
+    qs, zs = ca.SX.sym("q", 6), ca.SX.sym("z", 4, 4)
+    J, end = symbolic.joint_jacobian(qs, robot)
+    step = ca.Function("step", [qs, zs], [qs + ca.solve(J, symbolic.pose_error(zs, end))])
+    Tv, q = ca.SX.sym("T", 16), ca.SX.sym("q0", 6)
+    q_start = q
+    for _ in range(6):
+        q = step(q, ca.reshape(Tv, 4, 4).T)
+    plain = np.array(ca.Function("plain", [Tv, q_start], [q]).map(len(T))(T.reshape(-1, 16).T, q0.T)).T
+    e = pose_error(T, robot.fk(plain))
+    reached = (np.linalg.norm(e[:, :3], axis=1) < TOL_MM) & (np.linalg.norm(e[:, 3:], axis=1) < TOL_ROT)
+    ref = solve_pose(robot, T, q0)
+    other = reached & ref.converged & (np.abs(plain - ref.q).max(axis=1) > 1e-6)
+    assert other.any()
+    q_c, converged, fast = CompiledInverse(robot).solve(T, q0)
+    assert not fast[other].any()
+    np.testing.assert_allclose(q_c[fast], ref.q[fast], rtol=0, atol=1e-9)  # as in the first test
 
 
 # --------------------------------------------------------------------------- 3. compilation off

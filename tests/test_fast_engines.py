@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import area_targets
 
 from invcal import puma560
 from invcal.compensate.hopfield import _modes, hopfield_stable_state
@@ -230,8 +231,7 @@ def test_realtime_retry_goes_on_from_where_the_first_expression_stopped(calibrat
     out_split, out_whole = [split(*a) for a in calls], [whole(*a) for a in calls]
     # one step from a few mm off leaves about 1e-3 mm: every pose goes on to the retry
     assert split.retries == len(calls) and whole.retries == 0
-    assert [o.fast for o in out_split] == [o.fast for o in out_whole]
-    assert sum(o.fast for o in out_split) >= 0.9 * len(calls)
+    assert all(o.fast for o in out_split) and all(o.fast for o in out_whole)
     np.testing.assert_allclose(np.array([o.q for o in out_split]), np.array([o.q for o in out_whole]), rtol=0,
                                atol=1e-14)
     assert [o.status for o in out_split] == list(ref.status)
@@ -247,38 +247,75 @@ def test_realtime_retry_from_far_starts_gives_the_batched_answer(calibration, sc
     fast = RealtimeCompensator(comp)
     out = [fast(*a) for a in calls]
     accepted = np.array([o.fast for o in out])
-    assert fast.retries > 0 and accepted.any()
+    first = RealtimeCompensator(comp, retry_steps=0)
+    by_first = np.array([first(*a).fast for a in calls])
+    assert (accepted & ~by_first).any()  # the retry's own answers are among those checked below
+    assert not (by_first & ~accepted).any()
     assert [o.status for o in out] == list(ref.status)
     q = np.array([o.q for o in out])
     np.testing.assert_allclose(q[accepted], ref.q[accepted], rtol=0, atol=1e-10)
     np.testing.assert_array_equal(q[~accepted], ref.q[~accepted])
 
 
-def test_newton_steps_descend_or_are_not_accepted(rng):
-    """``newton_solve``'s flags against the cost computed by numpy: a step that raises ``Σ w e²`` (and does
-    not end within the tolerances) makes both ``converged`` and ``more`` 0; one that lowers it leaves one of
-    them 1. Starts 0.3 to 1.5 rad off give both kinds."""
+def _newton_paths(robot, T, q0, steps):
+    """``(flags, costs, within)``: ``newton_solve``'s ``converged`` and ``more`` for ``steps`` steps in one
+    expression, and, from one-step calls chained in numpy, the cost ``Σ w e²`` and the tolerance test at
+    each iterate ``0 .. steps`` (lists of ``(N,)`` arrays)."""
     import casadi as ca
 
     from invcal import pose_error
     from invcal.compensate.realtime import newton_solve
     from invcal.compensate.solvers import WEIGHTS
 
-    robot = puma560()
+    N = len(T)
     Tv, q0s = ca.SX.sym("T", 16), ca.SX.sym("q0", 6)
-    one_step = ca.Function("f", [Tv, q0s], list(newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0s, 1, 1e-9, 1e-12)))
-    q_true = rng.uniform(-1.0, 1.0, (300, 6))
+
+    def mapped(k):
+        out = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0s, k, 1e-9, 1e-12)
+        return ca.Function("newton", [Tv, q0s], list(out)).map(N)
+
+    T16 = T.reshape(N, 16).T
+    _, converged, more = (np.array(x)[0] for x in mapped(steps)(T16, q0.T))
+    one, qs = mapped(1), [q0]
+    for _ in range(steps):
+        qs.append(np.array(one(T16, qs[-1].T)[0]).T)
+    errors = [pose_error(T, robot.fk(q)) for q in qs]
+    costs = [np.sum(np.array(WEIGHTS) * e**2, axis=1) for e in errors]
+    within = [(np.linalg.norm(e[:, :3], axis=1) < 1e-9) & (np.linalg.norm(e[:, 3:], axis=1) < 1e-12) for e in errors]
+    return (converged, more), costs, within
+
+
+def test_newton_steps_are_accepted_only_along_a_descending_path(rng):
+    """Three steps from starts 0.3 to 1.5 rad off: ``converged`` and ``more`` against the rule computed in
+    numpy from the chained iterates: every step lowers the cost or ends within the tolerances (``more``:
+    and the last iterate is outside them). Paths that fall, then rise, are among them."""
+    robot = puma560()
+    q_true = rng.uniform(-1.0, 1.0, (400, 6))
     T = robot.fk(q_true)
-    q0 = q_true + rng.uniform(0.3, 1.5, (300, 1)) * rng.standard_normal((300, 6))
-    q1, converged, more = (np.array(x) for x in one_step.map(300)(T.reshape(300, 16).T, q0.T))
-    w = np.array(WEIGHTS)
-    before = np.sum(w * pose_error(T, robot.fk(q0)) ** 2, axis=1)
-    after = np.sum(w * pose_error(T, robot.fk(q1.T)) ** 2, axis=1)
-    rose = after > before * (1 + 1e-12)  # beyond rounding of the two costs
-    fell = after < before * (1 - 1e-12)
-    assert rose.sum() >= 20 and fell.sum() >= 20
-    assert not converged[0, rose].any() and not more[0, rose].any()
-    np.testing.assert_array_equal(converged[0, fell] + more[0, fell], 1)
+    q0 = q_true + rng.uniform(0.3, 1.5, (400, 1)) * rng.standard_normal((400, 6))
+    (converged, more), costs, within = _newton_paths(robot, T, q0, 3)
+    fell = [costs[k + 1] <= costs[k] for k in range(3)]
+    descended = np.all([f | w for f, w in zip(fell, within[1:])], axis=0)
+    # leave out points where a step's two costs agree to rounding (either verdict is right there)
+    clear = np.all([np.abs(costs[k + 1] - costs[k]) > 1e-12 * costs[k] for k in range(3)], axis=0)
+    assert clear.mean() > 0.95
+    assert (fell[0] & ~fell[1] & clear).sum() >= 10  # fell, then rose: refused though the first step descended
+    assert (descended & clear).sum() >= 20 and (~descended & clear).sum() >= 20
+    np.testing.assert_array_equal(converged[clear], (descended & within[3])[clear])
+    np.testing.assert_array_equal(more[clear], (descended & ~within[3])[clear])
+
+
+def test_newton_steps_within_the_tolerances_may_raise_the_cost_by_rounding():
+    """From the nominal joints, six steps: past convergence the cost goes up and down at rounding level
+    (seen in numpy below); those steps end within the tolerances, so every point is still accepted."""
+    from invcal.model.puma560 import puma560_actual
+
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 300, seed=2)
+    (converged, more), costs, within = _newton_paths(robot, T, q0, 6)
+    rose_within = np.any([(costs[k + 1] > costs[k]) & within[k + 1] for k in range(6)], axis=0)
+    assert rose_within.sum() >= 10
+    assert converged.all() and not more.any()
 
 
 def test_realtime_retry_is_for_newton_steps_only(calibration):

@@ -14,7 +14,7 @@ it, up to ``passes`` in all; any other point outside them (far from its
 start, near a singularity) is solved again from its ``q0`` by
 :func:`~invcal.compensate.solvers.solve_pose`, whose answer and status it
 then takes. Three steps a pass: from the nominal joints of the paper's
-calibration area three reach the tolerances, and the few points that need a
+calibration area three reach the tolerances for most points, and the few that need a
 fourth pay for a second pass instead of every point paying for a fourth step
 (a step is about a fifth of a point's time: ``benchmarks/run.py``'s
 ``inverse`` rows give the passes' shares).
@@ -70,8 +70,8 @@ class CompiledInverse:
         solver's defaults).
     chunk : int
         Points per call of the compiled map: 250, so that a batch of 500 points or more shares two cores (a
-        point takes about a microsecond and a half; the threads take whole chunks in turn, the partial last
-        one runs after them). The later passes, on the few points left, go through a map of
+        point takes 1 to 2 µs on one core; the threads take whole chunks in turn, the first thread the
+        partial last one after them). The later passes, on the few points left, go through a map of
         :data:`RETRY_CHUNK` points, so that they cost about what their points do.
 
     Attributes
@@ -80,6 +80,10 @@ class CompiledInverse:
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
     accepted_by_pass : list of int
         Points of the last :meth:`solve` accepted by each pass (the rest went to :func:`solve_pose`).
+
+    Notes
+    -----
+    One :meth:`solve` at a time per instance (``accepted_by_pass`` is the last call's).
     """
 
     def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES):
@@ -91,7 +95,8 @@ class CompiledInverse:
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
         one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad)
         self._batched = BatchedFunction(one, chunk)
-        self._again = BatchedFunction(one, RETRY_CHUNK) if self.passes > 1 else None
+        # a few points: one thread (a second one's hand-over would cost about what the work does)
+        self._again = BatchedFunction(one, RETRY_CHUNK, threads=1) if self.passes > 1 else None
         self.compiled = self._batched.compiled and (self._again is None or self._again.compiled)
         self.accepted_by_pass = []
 

@@ -21,8 +21,11 @@ What the expression computes, per compensator:
   so the steps converge quadratically to the same solution as the batched
   engine's Levenberg-Marquardt with its tiny damping), ``z`` the desired pose or the
   measurement-based target of :func:`~invcal.compensate.optimisation.measurement_targets`;
-  a step is accepted only if it lowers the batched engine's cost ``Σ w e²`` (or ends within the
-  tolerances), as the batched engine accepts its steps (:func:`newton_solve`);
+  the answer is used only if every step lowered the batched engine's cost ``Σ w e²`` or ended within
+  the tolerances (:func:`newton_solve`), otherwise the pose goes to the batched engine. Its
+  Levenberg-Marquardt steps (damped, with the rotation vector's exact Jacobian) take the same rule
+  for their own steps, but they are other steps: that the two end at the same solution is what the
+  tests check, on paths from the nominal joints and from starts 0.05 to 0.3 rad off;
 * Newton-Raphson: its iterations, with the 1-norm condition number check;
 * Hopfield: the stable state of each iteration by a Cholesky factorisation
   of ``J^T Q J + Λ`` with the pivot check of
@@ -56,8 +59,10 @@ either (a pose far from its start, one near a singularity), or the
 compensator has no Newton steps, the point is
 handed to the batched compensator itself, which gives its own answer and
 status. So a :class:`RealtimeCompensator` returns, for every pose, what the
-batched compensator returns (to rounding: the tests compare them), fast on
-the poses a controller normally sees.
+batched compensator returns (to rounding, on every pose the tests compare:
+for the Newton-type compensators that is a check, not a guarantee, since
+their steps are not the batched engine's), fast on the poses a controller
+normally sees.
 """
 
 from __future__ import annotations
@@ -437,16 +442,20 @@ class RealtimeCompensator:
         Optimisation only: the measurement-based form (default True: the
         paper's; each call then needs ``T_measured``) or the model-based one.
     newton_steps : int
-        Newton steps compiled for the optimisation-type compensators.
+        Newton steps compiled for the optimisation-type compensators (default :data:`NEWTON_STEPS`, 3).
     retry_steps : int, optional
         Newton steps of their second expression, from where the first stopped, tried on a pose the first
-        does not accept (0: none, the pose goes to the batched compensator at once).
+        does not accept (default :data:`RETRY_STEPS`, 3; 0: none, the pose goes to the batched compensator
+        at once).
 
     Attributes
     ----------
     expression, function : casadi.Function
-        ``(T_desired, q0, T_measured)`` to ``(q, ok)``: the SX expression and what evaluates it (its compiled
-        C, or the expression itself with compilation off or no compiler).
+        ``(T_desired (16,) row-major, q0 (n,), T_measured (16,))`` to ``(q (n,), ok, q_newton (n,), more)``:
+        the SX expression and what evaluates it (its compiled C, or the expression itself with compilation
+        off or no compiler). ``ok`` 1 where ``q`` is accepted; ``q_newton`` and ``more``: the last Newton
+        iterate and whether the retry may accept the pose from it (:func:`newton_solve`; ``q0`` and 0
+        without Newton steps).
     retry_function : casadi.Function or None
         The second expression (``retry_steps`` Newton steps from an input ``q_start``), compiled likewise;
         None without Newton steps.
@@ -509,7 +518,8 @@ class RealtimeCompensator:
         if retry:
             inputs, names = inputs + [start], names + ["q_start"]
         name = "realtime_" + getattr(self.compensator, "name", "compensator") + ("_retry" if retry else "")
-        return ca.Function(name, inputs, [q0 + dq, ok * _finite(dq), q_newton, more * _finite(q_newton)], names,
+        return ca.Function(name, inputs, [q0 + dq, ok * _finite(dq), q_newton,
+                                          more * _finite(q_newton) * _finite(dq)], names,
                            ["q", "ok", "q_newton", "more"])
 
     def _bind(self, function, inputs, outputs):

@@ -321,7 +321,7 @@ class BatchedFunction:
     chunk : int
         Points per call of the mapped function. Whole chunks are evaluated in place on the caller's
         arrays; the last, partial one through padded buffers (its last point repeated, the padding's
-        results dropped).
+        results dropped), by the first thread once the queue of whole chunks is empty.
     threads : int, optional
         Threads sharing the chunks (default ``min(2, cpu count)``), each taking the next chunk when it is
         free; each has its own CasADi buffer and work memory, and the compiled code runs without Python's lock.
@@ -367,6 +367,23 @@ class BatchedFunction:
             for k, o in enumerate(outs):
                 buffer.set_res(k, memoryview(o[start:start + c]))
             evaluate()
+
+    def _tail(self, arrays, outs, N):
+        """The partial last chunk (``N % chunk`` points), through the padding, on the first thread's buffer
+        (the other threads write whole chunks only, none of its rows)."""
+        c = self.chunk
+        m = N % c
+        if m:
+            start = N - m
+            for k, (pad, a) in enumerate(zip(self._pad_in, arrays)):
+                if k in self.shared:
+                    pad[:] = a
+                else:
+                    pad[:m] = a[start:]
+                    pad[m:] = a[N - 1]
+            self._run(0, self._pad_in, self._pad_out, [0])
+            for o, pad in zip(outs, self._pad_out):
+                o[start:] = pad[:m]
 
     def __call__(self, *inputs, out=None):
         """Evaluate at ``N`` points: ``inputs[i]`` ``(N, size_in(i))``; returns a list of ``(N, size_out(i))``.
@@ -417,21 +434,11 @@ class BatchedFunction:
             futures = [self._pool.submit(self._run, k, arrays, outs, starts) for k in range(1, self.threads)]
             try:
                 self._run(0, arrays, outs, starts)
+                self._tail(arrays, outs, N)  # while the others finish their last chunks
             finally:
                 for f in futures:
                     f.result()
         else:
             self._run(0, arrays, outs, whole)
-        m = N % c
-        if m:
-            start = N - m
-            for k, (pad, a) in enumerate(zip(self._pad_in, arrays)):
-                if k in self.shared:
-                    pad[:] = a
-                else:
-                    pad[:m] = a[start:]
-                    pad[m:] = a[N - 1]
-            self._run(0, self._pad_in, self._pad_out, [0])
-            for o, pad in zip(outs, self._pad_out):
-                o[start:] = pad[:m]
+            self._tail(arrays, outs, N)
         return outs if out is None else list(out)
