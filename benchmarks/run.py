@@ -21,7 +21,10 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     ``fk(q) = T`` for the Table 2 robot (a model all three tools can hold:
     plain D-H, no base or tool), from the nominal inverse kinematics, for
     poses drawn in the calibration area, to 1e-9 mm: the batched
-    Levenberg-Marquardt engine (``invcal.compensate.solvers.solve_pose``), the real-time
+    Levenberg-Marquardt engine (``invcal.compensate.solvers.solve_pose``), the
+    compiled Newton passes over the batch (``CompiledInverse``: wall time on
+    its threads, the target row; its note gives the time on one thread and
+    with a partial last chunk, 1,100 points), the real-time
     single-pose path in a loop, the CasADi + IPOPT per-point loop
     (``IpoptOptimisation``, ``tol`` 1e-10), and roboticstoolbox's C++
     ``ik_LM`` where it is installed (``tol`` 5e-25 on ``1/2 |e|²`` in m and
@@ -47,9 +50,11 @@ absolute numbers are this machine's. Tasks (rows ``task, method``):
     called with one pose, and IPOPT; against the 25 ms cycle. The latency is
     the median, over at least 101 loops, of a loop's time per pose (the first
     ``single_points`` test poses), the methods' loops taken in turn (the
-    order turning each round). A loop calls on the same poses again, so
+    order drawn anew each round). A loop calls on the same poses again, so
     caches and branch predictors are warm: a controller's one call per cycle
-    may take longer. ``kinematic_calibration_4_steps_no_retry``: the step
+    may take longer. The note adds one call at a time (median, 99th
+    percentile, largest), where a retried pose or one handed to the batched
+    engine shows. ``kinematic_calibration_4_steps_no_retry``: the step
     counts' alternative, timed in the same rounds.
     The note gives the share of poses the compiled expressions accepted
     (``fast path``) and, for the Newton-type compensators, the share that
@@ -139,13 +144,14 @@ def interleaved_us(funs, rounds, points):
     """Median wall time (µs per point) of each of ``funs``, called in turn ``rounds`` times.
 
     Taking the alternatives in turn, round after round, exposes them to the same load and clock changes,
-    so their ratio is steadier than that of two separate timing loops. The order turns by one each round,
-    so that no alternative always follows the same other one (whose leftovers in the caches it would meet).
+    so their ratio is steadier than that of two separate timing loops. Each round takes them in a new
+    random order (seeded), so that none keeps following the same other one (whose leftovers in the caches
+    it would meet).
     """
     times = [[] for _ in funs]
-    n = len(funs)
-    for r in range(max(1, rounds)):
-        for k in [(r + j) % n for j in range(n)]:
+    rng = np.random.default_rng(SEED)
+    for _ in range(max(1, rounds)):
+        for k in rng.permutation(len(funs)):
             t0 = time.perf_counter()
             funs[k]()
             times[k].append(time.perf_counter() - t0)
@@ -335,20 +341,27 @@ def task_inverse(ctx):
     from invcal.compensate.compiled_inverse import CompiledInverse
 
     inverse = CompiledInverse(robot)
+    one_thread = CompiledInverse(robot, threads=1)  # the same library, on the calling thread alone
     q_c, conv_c, fast_c = inverse.solve(T, q0)
-    compiled_us = median_us(lambda: inverse.solve(T, q0), repeats, Nb)
+    one_thread.solve(T, q0)
+    compiled_us, one_us = interleaved_us([lambda: inverse.solve(T, q0), lambda: one_thread.solve(T, q0)],
+                                         max(repeats, 31), Nb)
+    T_more, q0_more = ctx.area_poses(Nb + Nb // 10, seed=2)  # a partial last chunk
+    more_us = median_us(lambda: inverse.solve(T_more, q0_more), max(repeats, 31), len(T_more))
     rows.append(row("inverse", "invcal_compiled_batched", Nb, compiled_us, position_residual(T, robot.fk(q_c)),
                     target="<= 2 us/point to 1e-9 mm", target_met=bool(compiled_us <= 2.0 and conv_c.all()
                                                                        and inverse.compiled),
                     note=f"{'CasADi C' if inverse.compiled else 'NOT compiled (fallback)'}, {inverse.steps} Newton "
-                         f"steps a pass, {inverse.passes} passes at most; points accepted by each pass "
+                         f"steps a pass, {inverse.passes} passes at most; wall time on "
+                         f"{inverse.threads} threads (one thread {one_us:.2f} us/point; "
+                         f"{len(T_more)} points, a partial last chunk: {more_us:.2f}); points accepted by each pass "
                          f"{inverse.accepted_by_pass}; fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
                          f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
 
     realtime = RealtimeCompensator(KinematicCalibration(robot))
     out = [realtime(Tl[k], q0l[k]) for k in range(Nl)]
     retried = realtime.retries
-    loop_us = median_us(lambda: [realtime(Tl[k], q0l[k]) for k in range(Nl)], repeats, Nl)
+    loop_us = median_us(lambda: [realtime(Tl[k], q0l[k]) for k in range(Nl)], max(repeats, 101), Nl)
     rows.append(row("inverse", "invcal_realtime_loop", Nl, loop_us,
                     position_residual(Tl, robot.fk(np.array([o.q for o in out]))),
                     note=f"fast path {np.mean([o.fast for o in out]):.3f}, retried {retried / Nl:.3f}"))
@@ -518,13 +531,26 @@ def task_single_point(ctx):
     # slow spell of the machine (other work on its cores) falls on a few loops of every method rather than on
     # all the loops of one
     latency = interleaved_us([loop(rt) for _, rt, _, _ in made], max(repeats, 101), K)
+
+    def per_call(rt, rounds=11):
+        """Median, 99th percentile and largest time of one call (µs, the timer's own ~0.1 µs included)."""
+        times = []
+        for _ in range(rounds):
+            for k in range(K):
+                t0 = time.perf_counter()
+                rt(T[k], q0[k], M[k])
+                times.append(time.perf_counter() - t0)
+        return 1e6 * np.percentile(times, 50), 1e6 * np.percentile(times, 99), 1e6 * max(times)
+
     for (name, rt, out, retried), us in zip(made, latency):
         q = np.array([o.q for o in out])
+        calls = "one call at a time: median {:.2f}, p99 {:.2f}, largest {:.1f} us".format(*per_call(rt))
         if name.endswith("_4_steps_no_retry"):
             rows.append(row("single_point", name, K, us, evaluate(cal.truth, T, q)[0].max(), speedup=CYCLE_US / us,
-                            baseline="25 ms cycle", note=f"the kinematic calibration with 4 Newton steps and no "
-                            f"retry (the default is {NEWTON_STEPS} and {RETRY_STEPS}); fast path "
-                            f"{np.mean([o.fast for o in out]):.2f}"))
+                            baseline="25 ms cycle", note=f"{'CasADi C' if rt.compiled else 'NOT compiled (fallback)'}; "
+                            f"the kinematic calibration with 4 Newton steps and no retry (the default is "
+                            f"{NEWTON_STEPS} and {RETRY_STEPS}); fast path {np.mean([o.fast for o in out]):.2f}; "
+                            f"{calls}"))
             continue
         batched = median_us(lambda: [cal.compensate(name, idx[k : k + 1]) for k in range(min(K, 20))],
                             max(3, repeats // 3), min(K, 20))
@@ -534,7 +560,7 @@ def task_single_point(ctx):
                         note=f"{'CasADi C' if rt.compiled else 'NOT compiled (fallback)'}; fast path "
                              f"{np.mean([o.fast for o in out]):.2f}"
                              + (f", retried {retried / K:.2f}" if rt.retry_function is not None else "")
-                             + f"; batched API on one pose {batched:.0f} us"))
+                             + f"; {calls}; batched API on one pose {batched:.0f} us"))
     ipopt = IpoptOptimisation(cal.ident_ours.robot)
     res = ipopt.compensate(T, q0, M)
     us = median_us(lambda: ipopt.compensate(T, q0, M), max(1, repeats // 5), K)

@@ -136,6 +136,11 @@ def test_batched_function_threads_and_chunks_give_identical_results(rng, trig):
     np.testing.assert_array_equal(J1, J2)
     T_ref, J_ref = robot.fk_jacobian(q)
     assert_kinematics_close(T1.reshape(-1, 4, 4), J1.reshape(-1, 6, 6), T_ref, J_ref)
+    # one whole chunk and a padded one: the two threads take one each (the same inputs: cos_sin of fewer
+    # values may round its last ones otherwise, by its scalar tail)
+    T_some, J_some = two(*(a[:137] for a in args(q)))
+    np.testing.assert_array_equal(T_some, T1[:137])
+    np.testing.assert_array_equal(J_some, J1[:137])
     # a padded chunk's padding does not leak: the last point alone gives the same row
     T_last, J_last = one(*args(q[-1:]))
     np.testing.assert_array_equal(T_last, T1[-1:])

@@ -275,10 +275,13 @@ def _newton_paths(robot, T, q0, steps):
         return ca.Function("newton", [Tv, q0s], list(out)).map(N)
 
     T16 = T.reshape(N, 16).T
-    _, converged, more = (np.array(x)[0] for x in mapped(steps)(T16, q0.T))
+    q_last, converged, more = (np.array(x) for x in mapped(steps)(T16, q0.T))
     one, qs = mapped(1), [q0]
     for _ in range(steps):
         qs.append(np.array(one(T16, qs[-1].T)[0]).T)
+    # the chained steps are the expression's path (the same operations; 1e-12 rad allows another association)
+    np.testing.assert_allclose(qs[-1][np.isfinite(qs[-1])], q_last.T[np.isfinite(qs[-1])], rtol=0, atol=1e-12)
+    converged, more = converged[0], more[0]
     errors = [pose_error(T, robot.fk(q)) for q in qs]
     costs = [np.sum(np.array(WEIGHTS) * e**2, axis=1) for e in errors]
     within = [(np.linalg.norm(e[:, :3], axis=1) < 1e-9) & (np.linalg.norm(e[:, 3:], axis=1) < 1e-12) for e in errors]
@@ -288,18 +291,26 @@ def _newton_paths(robot, T, q0, steps):
 def test_newton_steps_are_accepted_only_along_a_descending_path(rng):
     """Three steps from starts 0.3 to 1.5 rad off: ``converged`` and ``more`` against the rule computed in
     numpy from the chained iterates: every step lowers the cost or ends within the tolerances (``more``:
-    and the last iterate is outside them). Paths that fall, then rise, are among them."""
+    and the last iterate is outside them). Paths where one step alone rises are among them, for each step."""
     robot = puma560()
     q_true = rng.uniform(-1.0, 1.0, (400, 6))
     T = robot.fk(q_true)
     q0 = q_true + rng.uniform(0.3, 1.5, (400, 1)) * rng.standard_normal((400, 6))
     (converged, more), costs, within = _newton_paths(robot, T, q0, 3)
     fell = [costs[k + 1] <= costs[k] for k in range(3)]
-    descended = np.all([f | w for f, w in zip(fell, within[1:])], axis=0)
-    # leave out points where a step's two costs agree to rounding (either verdict is right there)
-    clear = np.all([np.abs(costs[k + 1] - costs[k]) > 1e-12 * costs[k] for k in range(3)], axis=0)
+    ok = [f | w for f, w in zip(fell, within[1:])]  # the rule, step by step
+    descended = np.all(ok, axis=0)
+    # leave out points where a step's two costs agree to within their rounding (either verdict is right
+    # there): an error component e carries about 2e-13 mm (positions of ~1e3 mm) or 1e-16 rad, so the cost
+    # Σ w e² about 1e-12 (c + √c) at most
+    clear = np.all([np.abs(costs[k + 1] - costs[k]) > 1e-12 * (costs[k] + np.sqrt(costs[k])) for k in range(3)],
+                   axis=0)
     assert clear.mean() > 0.95
-    assert (fell[0] & ~fell[1] & clear).sum() >= 10  # fell, then rose: refused though the first step descended
+    # each step alone breaking the rule, the others keeping it (so a check of some steps only, or of the
+    # whole path's descent, fails here)
+    for k in range(3):
+        alone = ~ok[k] & np.all([ok[j] for j in range(3) if j != k], axis=0) & clear
+        assert alone.sum() >= 5, k
     assert (descended & clear).sum() >= 20 and (~descended & clear).sum() >= 20
     np.testing.assert_array_equal(converged[clear], (descended & within[3])[clear])
     np.testing.assert_array_equal(more[clear], (descended & ~within[3])[clear])

@@ -16,8 +16,9 @@ start, near a singularity) is solved again from its ``q0`` by
 then takes. Three steps a pass: from the nominal joints of the paper's
 calibration area three reach the tolerances for most points, and the few that need a
 fourth pay for a second pass instead of every point paying for a fourth step
-(a step is about a fifth of a point's time: ``benchmarks/run.py``'s
-``inverse`` rows give the passes' shares).
+(a step is about a fifth of a point's time: 2.08 µs with four steps,
+1.62 with three, timed by hand on one thread; ``benchmarks/run.py``'s
+``invcal_compiled_batched`` row gives the points each pass accepted).
 """
 
 from __future__ import annotations
@@ -69,10 +70,11 @@ class CompiledInverse:
         A point is accepted when its final position and rotation errors are below these (the reference
         solver's defaults).
     chunk : int
-        Points per call of the compiled map: 250, so that a batch of 500 points or more shares two cores (a
-        point takes 1 to 2 µs on one core; the threads take whole chunks in turn, the first thread the
-        partial last one after them). The later passes, on the few points left, go through a map of
+        Points per call of the compiled map: 250, so that a batch of 500 points or more shares two cores
+        (the threads take whole chunks in turn, the first thread the partial last one first). The later passes, on the few points left, go through a map of
         :data:`RETRY_CHUNK` points, so that they cost about what their points do.
+    threads : int, optional
+        Threads of the first pass (:class:`~invcal.model.compiled.BatchedFunction`'s default: up to two).
 
     Attributes
     ----------
@@ -86,7 +88,7 @@ class CompiledInverse:
     One :meth:`solve` at a time per instance (``accepted_by_pass`` is the last call's).
     """
 
-    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES):
+    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES, threads=None):
         steps, passes = operator.index(steps), operator.index(passes)  # integers only
         if passes < 1 or steps < 1:
             raise ValueError(f"need at least one step and one pass, got steps={steps}, passes={passes}")
@@ -94,7 +96,8 @@ class CompiledInverse:
         self.steps, self.passes = steps, passes
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
         one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad)
-        self._batched = BatchedFunction(one, chunk)
+        self._batched = BatchedFunction(one, chunk, threads)
+        self.threads = self._batched.threads
         # a few points: one thread (a second one's hand-over would cost about what the work does)
         self._again = BatchedFunction(one, RETRY_CHUNK, threads=1) if self.passes > 1 else None
         self.compiled = self._batched.compiled and (self._again is None or self._again.compiled)

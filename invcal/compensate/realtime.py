@@ -18,14 +18,14 @@ What the expression computes, per compensator:
   :data:`NEWTON_STEPS` Newton steps on the pose error ``e = pose_error(z, f(q))``:
   with six joints ``q <- q + J^-1 e``, ``J`` the geometric Jacobian, which is
   ``-∂e/∂q`` up to the rotation vector's Jacobian (the identity at ``e = 0``,
-  so the steps converge quadratically to the same solution as the batched
-  engine's Levenberg-Marquardt with its tiny damping), ``z`` the desired pose or the
+  so the steps converge quadratically to a solution of ``e = 0``), ``z`` the desired pose or the
   measurement-based target of :func:`~invcal.compensate.optimisation.measurement_targets`;
   the answer is used only if every step lowered the batched engine's cost ``Σ w e²`` or ended within
   the tolerances (:func:`newton_solve`), otherwise the pose goes to the batched engine. Its
   Levenberg-Marquardt steps (damped, with the rotation vector's exact Jacobian) take the same rule
   for their own steps, but they are other steps: that the two end at the same solution is what the
-  tests check, on paths from the nominal joints and from starts 0.05 to 0.3 rad off;
+  tests check, on paths from the nominal joints and from starts perturbed by normal draws of
+  0.05 and 0.3 rad standard deviation per joint;
 * Newton-Raphson: its iterations, with the 1-norm condition number check;
 * Hopfield: the stable state of each iteration by a Cholesky factorisation
   of ``J^T Q J + Λ`` with the pivot check of
@@ -88,9 +88,11 @@ from .solvers import WEIGHTS
 #: nominal joint values of the paper's calibration area (a few mm, a few
 #: degrees off) the iteration reaches 1e-9 mm in 3 steps for most poses (95 % of
 #: the paper study's test poses for the kinematic calibration), the rest in 4.
-#: A step is about a fifth of the expression's C time (measured on the
-#: optimisation: 2.5 µs with 4 steps, 2.0 µs with 3), so three steps and a
-#: retry for the few cost less per pose than four steps for all.
+#: A step is about a fifth of the expression's C time (timed by hand on this
+#: study's optimisation, C calls alone: 2.5 µs with 4 steps, 2.0 µs with 3),
+#: so three steps and a retry for the few should cost less per pose than four
+#: steps for all; ``benchmarks/run.py`` times both forms of the kinematic
+#: calibration in the same rounds (row ``kinematic_calibration_4_steps_no_retry``).
 NEWTON_STEPS = 3
 #: Newton steps of their second expression (the retry), evaluated only for a pose
 #: that the first leaves outside the tolerances after descending steps: it goes on

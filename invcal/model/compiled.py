@@ -33,6 +33,7 @@ import tempfile
 import threading
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor, wait
 from functools import lru_cache
 from pathlib import Path
 
@@ -321,7 +322,7 @@ class BatchedFunction:
     chunk : int
         Points per call of the mapped function. Whole chunks are evaluated in place on the caller's
         arrays; the last, partial one through padded buffers (its last point repeated, the padding's
-        results dropped), by the first thread once the queue of whole chunks is empty.
+        results dropped), by the first thread before it takes whole chunks from the queue.
     threads : int, optional
         Threads sharing the chunks (default ``min(2, cpu count)``), each taking the next chunk when it is
         free; each has its own CasADi buffer and work memory, and the compiled code runs without Python's lock.
@@ -370,7 +371,7 @@ class BatchedFunction:
 
     def _tail(self, arrays, outs, N):
         """The partial last chunk (``N % chunk`` points), through the padding, on the first thread's buffer
-        (the other threads write whole chunks only, none of its rows)."""
+        (the other threads use their own buffers and write whole chunks only, none of its rows)."""
         c = self.chunk
         m = N % c
         if m:
@@ -422,10 +423,8 @@ class BatchedFunction:
                 outs.append(o.reshape(N, s))  # a view: written in place
         c = self.chunk
         whole = list(range(0, N - N % c, c))
-        if self.threads > 1 and len(whole) > 1:
+        if self.threads > 1 and len(whole) + (N % c > 0) > 1 and whole:
             if self._pool is None or self._pool_pid != os.getpid():  # a forked child has no pool threads
-                from concurrent.futures import ThreadPoolExecutor
-
                 self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="invcal-compiled")
                 self._pool_pid = os.getpid()
             # one queue of chunks shared by the threads: each takes the next when it is free, so a thread that
@@ -433,9 +432,10 @@ class BatchedFunction:
             starts = _Shared(whole)
             futures = [self._pool.submit(self._run, k, arrays, outs, starts) for k in range(1, self.threads)]
             try:
+                self._tail(arrays, outs, N)  # first: the others take whole chunks meanwhile
                 self._run(0, arrays, outs, starts)
-                self._tail(arrays, outs, N)  # while the others finish their last chunks
             finally:
+                wait(futures)  # every thread done with the arrays before any error is raised
                 for f in futures:
                     f.result()
         else:
