@@ -343,6 +343,7 @@ def task_inverse(ctx):
     inverse = CompiledInverse(robot)
     one_thread = CompiledInverse(robot, threads=1)  # the same library, on the calling thread alone
     q_c, conv_c, fast_c = inverse.solve(T, q0)
+    by_pass = list(inverse.accepted_by_pass)  # of these points (later calls overwrite it)
     one_thread.solve(T, q0)
     compiled_us, one_us = interleaved_us([lambda: inverse.solve(T, q0), lambda: one_thread.solve(T, q0)],
                                          max(repeats, 31), Nb)
@@ -355,7 +356,7 @@ def task_inverse(ctx):
                          f"steps a pass, {inverse.passes} passes at most; wall time on "
                          f"{inverse.threads} threads (one thread {one_us:.2f} us/point; "
                          f"{len(T_more)} points, a partial last chunk: {more_us:.2f}); points accepted by each pass "
-                         f"{inverse.accepted_by_pass}; fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
+                         f"{by_pass}; fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
                          f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
 
     realtime = RealtimeCompensator(KinematicCalibration(robot))
