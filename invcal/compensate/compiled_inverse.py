@@ -125,21 +125,17 @@ class CompiledInverse:
         q0 = np.ascontiguousarray(q0, dtype=float)
         N = T.shape[0]
         T16 = T.reshape(N, 16)
+        # a non-finite iterate has a NaN error, which passes no comparison: its ok and more are 0
         q, ok, more = self._batched(T16, q0)
-        finite = np.all(np.isfinite(q), axis=1)
-        fast = (ok[:, 0] == 1.0) & finite
+        fast = ok[:, 0] == 1.0
         self.accepted_by_pass = [int(fast.sum())]
         for _ in range(self.passes - 1):
-            again = np.flatnonzero((more[:, 0] == 1.0) & finite & ~fast)  # descending so far, not there yet
+            again = np.flatnonzero(more[:, 0] == 1.0)  # descending so far, not there yet
             if again.size == 0:
                 break
-            q_again, ok_again, more_again = self._again(T16[again], q[again])  # on from where they stopped
-            q[again] = q_again
-            finite[again] = np.all(np.isfinite(q_again), axis=1)
-            accepted = (ok_again[:, 0] == 1.0) & finite[again]
-            fast[again] = accepted
-            more[again] = more_again
-            self.accepted_by_pass.append(int(accepted.sum()))
+            q[again], ok_again, more[again] = self._again(T16[again], q[again])  # on from where they stopped
+            fast[again] = ok_again[:, 0] == 1.0
+            self.accepted_by_pass.append(int(fast[again].sum()))
         converged = fast.copy()
         if not np.all(fast):
             slow = np.flatnonzero(~fast)
