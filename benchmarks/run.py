@@ -244,17 +244,23 @@ def task_fk_jacobian(ctx):
     from invcal.model.compiled_kinematics import CompiledKinematics
 
     compiled = CompiledKinematics(robot)  # compiled (or loaded) here: the compile task reports its time
+    scalar = CompiledKinematics(robot, vector=False)  # CasADi's C of one point at a time
     Tc, Jc = compiled.fk_jacobian(q)
+    Ts, Js = scalar.fk_jacobian(q)
     out = (np.empty_like(Tc), np.empty_like(Jc))
     compiled.fk_jacobian(q, out=out)
-    alloc_c, ours_c = interleaved_us([lambda: compiled.fk_jacobian(q), lambda: compiled.fk_jacobian(q, out=out)],
-                                     repeats, N)
+    alloc_c, ours_c, scalar_c = interleaved_us([lambda: compiled.fk_jacobian(q),
+                                                lambda: compiled.fk_jacobian(q, out=out),
+                                                lambda: scalar.fk_jacobian(q)], repeats, N)
     residual_c = max(np.abs(Tc - T).max(), np.abs(Jc - J).max(), np.abs(out[0] - T).max(),
                      np.abs(out[1] - J).max())  # against the numpy engine
+    residual_s = max(np.abs(Ts - T).max(), np.abs(Js - J).max())
     from invcal.model.compiled import cos_sin_compiled
 
-    how = (("CasADi C, " if compiled.compiled else "NOT compiled (fallback), ") + f"{compiled._batched.threads} threads, "
-           + ("cos/sin by libmvec (AVX2)" if cos_sin_compiled() else "cos/sin by numpy"))
+    engines = {"vector": "compiled C, 4 points at once (AVX2)", "casadi_c": "CasADi C, one point at a time",
+               "casadi_vm": "NOT compiled (fallback)"}
+    trig = "cos/sin by libmvec (AVX2)" if cos_sin_compiled() else "cos/sin by numpy"
+    how = f"{engines[compiled.engine]}, {compiled._batched.threads} threads, {trig}"
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
                 target_met=ours <= 0.5),
             row("fk_jacobian", "invcal_compiled", N, alloc_c, residual_c, target="<= 0.1 us/point",
@@ -263,6 +269,10 @@ def task_fk_jacobian(ctx):
                 "time on the machine's cores, the other rows on one"),
             row("fk_jacobian", "invcal_compiled_out", N, ours_c, residual_c,
                 note=how + ", into preallocated arrays (out=); timed in turn with invcal_compiled"),
+            row("fk_jacobian", "invcal_compiled_casadi", N, scalar_c, residual_s,
+                note=f"{engines[scalar.engine]} (vector=False), {scalar._batched.threads} threads, {trig}, new "
+                     f"arrays each call; timed in turn with invcal_compiled; largest difference from it "
+                     f"{max(np.abs(Ts - Tc).max(), np.abs(Js - Jc).max()):.1e}"),
             row("fk_jacobian", "pinocchio_loop", N, theirs, 0.0, note=f"pinocchio {pin.__version__}")]
     return relate(rows, "pinocchio_loop")
 
@@ -342,22 +352,31 @@ def task_inverse(ctx):
 
     inverse = CompiledInverse(robot)
     one_thread = CompiledInverse(robot, threads=1)  # the same library, on the calling thread alone
+    scalar = CompiledInverse(robot, vector=False)  # CasADi's C of one point at a time, the same values
     q_c, conv_c, fast_c = inverse.solve(T, q0)
     by_pass = list(inverse.accepted_by_pass)  # of these points (later calls overwrite it)
     one_thread.solve(T, q0)
-    compiled_us, one_us = interleaved_us([lambda: inverse.solve(T, q0), lambda: one_thread.solve(T, q0)],
-                                         max(repeats, 31), Nb)
+    q_s, conv_s, fast_s = scalar.solve(T, q0)
+    compiled_us, one_us, scalar_us = interleaved_us(
+        [lambda: inverse.solve(T, q0), lambda: one_thread.solve(T, q0), lambda: scalar.solve(T, q0)],
+        max(repeats, 31), Nb)
     T_more, q0_more = ctx.area_poses(Nb + Nb // 10, seed=2)  # a partial last chunk
     more_us = median_us(lambda: inverse.solve(T_more, q0_more), max(repeats, 31), len(T_more))
+    how = {"vector": "compiled C, 4 points at once (AVX2)", "casadi_c": "CasADi C, one point at a time",
+           "casadi_vm": "NOT compiled (fallback)"}
     rows.append(row("inverse", "invcal_compiled_batched", Nb, compiled_us, position_residual(T, robot.fk(q_c)),
                     target="<= 2 us/point to 1e-9 mm", target_met=bool(compiled_us <= 2.0 and conv_c.all()
                                                                        and inverse.compiled),
-                    note=f"{'CasADi C' if inverse.compiled else 'NOT compiled (fallback)'}, {inverse.steps} Newton "
+                    note=f"{how[inverse.engine]}, {inverse.steps} Newton "
                          f"steps a pass, {inverse.passes} passes at most; wall time on "
                          f"{inverse.threads} threads (one thread {one_us:.2f} us/point; "
                          f"{len(T_more)} points, a partial last chunk: {more_us:.2f}); points accepted by each pass "
                          f"{by_pass}; fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
                          f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
+    rows.append(row("inverse", "invcal_compiled_batched_casadi", Nb, scalar_us, position_residual(T, robot.fk(q_s)),
+                    note=f"{how[scalar.engine]} (vector=False), {scalar.threads} threads, timed in turn with "
+                         f"invcal_compiled_batched; largest |q - invcal_compiled_batched| "
+                         f"{np.abs(q_s - q_c).max():.1e} rad, fast path {fast_s.mean():.3f}"))
 
     realtime = RealtimeCompensator(KinematicCalibration(robot))
     out = [realtime(Tl[k], q0l[k]) for k in range(Nl)]
@@ -806,7 +825,7 @@ def task_compile(ctx):
     Run last: it reports the compilations of every task before it. The benchmark runs with its own empty
     cache folder (``main``), so every library is compiled here once: the first run's cost.
     """
-    from invcal.model import compiled
+    from invcal.model import compiled, vectorised
 
     rows = []
     for name, key, action, seconds in compiled.EVENTS:
@@ -818,7 +837,8 @@ def task_compile(ctx):
                          f"{sum(e[2] == 'compiled' for e in compiled.EVENTS)} compiled, "
                          f"{sum(e[2] == 'loaded' for e in compiled.EVENTS)} loaded, "
                          f"{sum(e[2] == 'fallback' for e in compiled.EVENTS)} fallback; compiler "
-                         f"{(compiled.compiler() or ('', 'none'))[1]}, flags {' '.join(compiled.FLAGS)}"))
+                         f"{(compiled.compiler() or ('', 'none'))[1]}, flags {' '.join(compiled.FLAGS)} (four-point kernels "
+                         f"{' '.join(vectorised.FLAGS)})"))
     return rows
 
 

@@ -182,12 +182,13 @@ def test_benchmark_script_writes_its_table(tmp_path):
     assert done.returncode == 0, done.stderr
     frame = pd.read_csv(out)
     assert list(frame.columns[:5]) == ["task", "method", "points", "us_per_point", "max_residual_mm"]
-    assert set(frame.method) == {"invcal_batched", "invcal_compiled", "invcal_compiled_out", "pinocchio_loop",
-                                 "invcal_stable_state", "invcal_modal",
+    assert set(frame.method) == {"invcal_batched", "invcal_compiled", "invcal_compiled_out", "invcal_compiled_casadi",
+                                 "pinocchio_loop", "invcal_stable_state", "invcal_modal",
                                  "cvxpy_clarabel_loop"}
     # the engines agree with their references (values, not times)
     assert frame.set_index("method").max_residual_mm["invcal_batched"] < 1e-9
     assert frame.set_index("method").max_residual_mm["invcal_compiled"] < 1e-9  # against the numpy engine
+    assert frame.set_index("method").max_residual_mm["invcal_compiled_casadi"] < 1e-9
     assert (out.with_suffix(".json")).exists() and (out.with_suffix(".md")).exists()
 
 

@@ -16,9 +16,11 @@ start, near a singularity) is solved again from its ``q0`` by
 then takes. Three steps a pass: from the nominal joints of the paper's
 calibration area three reach the tolerances for most points, and the few that need a
 fourth pay for a second pass instead of every point paying for a fourth step
-(a step is about a fifth of a point's time: 2.08 µs with four steps,
-1.62 with three, timed by hand on one thread; ``benchmarks/run.py``'s
-``invcal_compiled_batched`` row gives the points each pass accepted).
+(a step is about a fifth of a point's time: with CasADi's C of one point at a
+time, 2.08 µs with four steps, 1.62 with three, timed by hand on one thread;
+``benchmarks/run.py``'s ``invcal_compiled_batched`` row gives the points each
+pass accepted). Where the processor has AVX2 the passes run four points at once
+(:mod:`invcal.model.vectorised`, the same values bit for bit).
 """
 
 from __future__ import annotations
@@ -75,11 +77,16 @@ class CompiledInverse:
         :data:`RETRY_CHUNK` points, so that they cost about what their points do.
     threads : int, optional
         Threads of the first pass (:class:`~invcal.model.compiled.BatchedFunction`'s default: up to two).
+    vector : bool
+        Four points at once where the processor can (:mod:`invcal.model.vectorised`, the same values bit
+        for bit); ``False``: CasADi's C of one point at a time.
 
     Attributes
     ----------
     compiled : bool
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
+    engine : str
+        The first pass's :attr:`invcal.model.compiled.BatchedFunction.engine`.
     accepted_by_pass : list of int
         Points of the last :meth:`solve` accepted by each pass (the rest went to :func:`solve_pose`).
 
@@ -88,7 +95,8 @@ class CompiledInverse:
     One :meth:`solve` at a time per instance (``accepted_by_pass`` is the last call's).
     """
 
-    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES, threads=None):
+    def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES, threads=None,
+                 vector=True):
         steps, passes = operator.index(steps), operator.index(passes)  # integers only
         if passes < 1 or steps < 1:
             raise ValueError(f"need at least one step and one pass, got steps={steps}, passes={passes}")
@@ -96,10 +104,10 @@ class CompiledInverse:
         self.steps, self.passes = steps, passes
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
         one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad)
-        self._batched = BatchedFunction(one, chunk, threads)
-        self.threads = self._batched.threads
+        self._batched = BatchedFunction(one, chunk, threads, vector=vector)
+        self.threads, self.engine = self._batched.threads, self._batched.engine
         # a few points: one thread (a second one's hand-over would cost about what the work does)
-        self._again = BatchedFunction(one, RETRY_CHUNK, threads=1) if self.passes > 1 else None
+        self._again = BatchedFunction(one, RETRY_CHUNK, threads=1, vector=vector) if self.passes > 1 else None
         self.compiled = self._batched.compiled and (self._again is None or self._again.compiled)
         self.accepted_by_pass = []
 

@@ -313,21 +313,35 @@ class _Shared:
 
 
 class BatchedFunction:
-    """A one-point function evaluated over many points through a compiled ``map`` over ``chunk`` points.
+    """A one-point function evaluated over many points, ``chunk`` points per compiled call.
+
+    Where it can, the compiled call is :mod:`invcal.model.vectorised`'s kernel, four points at once in
+    AVX2 registers, bit for bit CasADi's C of one point; otherwise CasADi's ``map`` over ``chunk`` points
+    (compiled, or on CasADi's virtual machine when compilation is off or fails).
 
     Parameters
     ----------
     function : casadi.Function
         One point: dense inputs and outputs.
     chunk : int
-        Points per call of the mapped function. Whole chunks are evaluated in place on the caller's
-        arrays; the last, partial one through padded buffers (its last point repeated, the padding's
-        results dropped), by the first thread before it takes whole chunks from the queue.
+        Points per compiled call. Whole chunks are evaluated in place on the caller's arrays; the last,
+        partial one by the first thread before it takes whole chunks from the queue (CasADi's map: through
+        padded buffers, its last point repeated, the padding's results dropped).
     threads : int, optional
         Threads sharing the chunks (default ``min(2, cpu count)``), each taking the next chunk when it is
         free; each has its own CasADi buffer and work memory, and the compiled code runs without Python's lock.
     shared : sequence of int, optional
         Inputs that are the same for every point (parameters): given once per call, as ``(size_in(i),)``.
+        (CasADi's map only.)
+    vector : bool
+        Whether to use the four-point kernel where it can (``False``: CasADi's map always).
+
+    Attributes
+    ----------
+    engine : str
+        ``"vector"`` (the four-point kernel), ``"casadi_c"`` (CasADi's compiled map) or ``"casadi_vm"``.
+    compiled : bool
+        Whether the evaluation runs compiled C (``"vector"`` or ``"casadi_c"``).
 
     Notes
     -----
@@ -336,7 +350,7 @@ class BatchedFunction:
     ``4 x 4`` output comes back as its transpose flattened row-wise.
     """
 
-    def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=()):
+    def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=(), vector=True):
         self.chunk = int(chunk)
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
@@ -344,21 +358,40 @@ class BatchedFunction:
         if any(not 0 <= i < function.n_in() for i in self.shared) or len(self.shared) == function.n_in():
             raise ValueError(f"{function.name()}: shared inputs {list(shared)} must be some, not all, of its "
                              f"{function.n_in()} inputs")
-        self.mapped = compile_function(function.map(f"map{self.chunk}_{function.name()}", "serial", self.chunk,
-                                                    list(self.shared), []))
-        self.compiled = is_compiled(self.mapped)
         self.sizes_in = [function.nnz_in(i) for i in range(function.n_in())]
         self.sizes_out = [function.nnz_out(i) for i in range(function.n_out())]
-        self._pad_in = [np.zeros((1 if i in self.shared else self.chunk, s)) for i, s in enumerate(self.sizes_in)]
-        self._pad_out = [np.zeros((self.chunk, s)) for s in self.sizes_out]
-        self._buffers = [self.mapped.buffer() for _ in range(self.threads)]
+        # four points at once where it can (AVX2, an SX function of the operations it writes, no shared
+        # inputs), else CasADi's C of one point at a time through its map
+        self.kernel = None
+        if vector and not self.shared:
+            from .vectorised import vector_kernel
+
+            self.kernel = vector_kernel(function)
+        if self.kernel is not None:
+            self.mapped, self.compiled, self.engine = None, True, "vector"
+        else:
+            self.mapped = compile_function(function.map(f"map{self.chunk}_{function.name()}", "serial", self.chunk,
+                                                        list(self.shared), []))
+            self.compiled = is_compiled(self.mapped)
+            self.engine = "casadi_c" if self.compiled else "casadi_vm"
+            self._pad_in = [np.zeros((1 if i in self.shared else self.chunk, s))
+                            for i, s in enumerate(self.sizes_in)]
+            self._pad_out = [np.zeros((self.chunk, s)) for s in self.sizes_out]
+            self._buffers = [self.mapped.buffer() for _ in range(self.threads)]
         self._pool = None  # a thread pool for the other threads, made at the first call that uses it
         self._pool_pid = None  # the process that made it: a forked child makes its own
         self._lock = threading.Lock()  # one call at a time: the buffers and the padding are the instance's
 
     def _run(self, worker, arrays, outs, starts):
-        buffer, evaluate = self._buffers[worker]
         c = self.chunk
+        if self.kernel is not None:  # any number of points per call: no padding
+            N = arrays[0].shape[0]
+            bases = [a.ctypes.data for a in arrays] + [o.ctypes.data for o in outs]
+            sizes = [8 * s for s in self.sizes_in + self.sizes_out]
+            for start in starts:
+                self.kernel(min(c, N - start), *[b + start * s for b, s in zip(bases, sizes)])
+            return
+        buffer, evaluate = self._buffers[worker]
         for k in self.shared:
             buffer.set_arg(k, memoryview(arrays[k]))
         for start in starts:
@@ -374,7 +407,9 @@ class BatchedFunction:
         (the other threads use their own buffers and write whole chunks only, none of its rows)."""
         c = self.chunk
         m = N % c
-        if m:
+        if m and self.kernel is not None:
+            self._run(0, arrays, outs, [N - m])
+        elif m:
             start = N - m
             for k, (pad, a) in enumerate(zip(self._pad_in, arrays)):
                 if k in self.shared:

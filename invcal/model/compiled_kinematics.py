@@ -45,18 +45,24 @@ class CompiledKinematics:
     ----------
     robot : DHRobot
     chunk : int
-        Points per call of the compiled map (the compiled code's size grows with it only by a loop).
+        Points per compiled call (the compiled code's size grows with it only by a loop).
+    vector : bool
+        Four points at once where the processor can (:mod:`invcal.model.vectorised`, the same values bit
+        for bit); ``False``: CasADi's C of one point at a time.
 
     Attributes
     ----------
     compiled : bool
         Whether the compiled library is in use (``False``: the fallback, CasADi's virtual machine).
+    engine : str
+        :attr:`invcal.model.compiled.BatchedFunction.engine`.
     """
 
-    def __init__(self, robot, chunk=1000):
+    def __init__(self, robot, chunk=1000, vector=True):
         self.n = robot.n
-        self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk)
+        self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk, vector=vector)
         self.compiled = self._batched.compiled
+        self.engine = self._batched.engine
 
     def fk_jacobian(self, q, out=None):
         """End frames and geometric Jacobians, as :meth:`invcal.DHRobot.fk_jacobian`.

@@ -1,0 +1,181 @@
+"""The four-point kernels (:mod:`invcal.model.vectorised`) against CasADi's own evaluation.
+
+The kernels perform CasADi's operations in CasADi's order, the same IEEE
+operation per lane, with the C library's scalar transcendental functions,
+so every comparison here is exact (tolerance 0, NaN equal to NaN): the
+reference is CasADi's virtual machine (``Function`` called on ``DM``),
+which calls the same C library, and CasADi's compiled map of one point at
+a time. A kernel that rounded differently anywhere (a fused multiply-add,
+a reordered sum, a vector sine) would fail these tests.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import area_targets
+
+from invcal.compensate.compiled_inverse import CompiledInverse, newton_inverse_function
+from invcal.model import compiled, vectorised
+from invcal.model.compiled import BatchedFunction, cos_sin
+from invcal.model.compiled_kinematics import CompiledKinematics, fk_jacobian_function
+from invcal.model.puma560 import puma560_actual
+
+needs_kernel = pytest.mark.skipif(compiled.compiler() is None or not compiled._cpu_has_avx2(),
+                                  reason="no C compiler or no AVX2")
+
+
+@pytest.fixture(scope="module")
+def shared_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("vector-cache")
+
+
+@pytest.fixture(autouse=True)
+def isolated(monkeypatch, shared_cache):
+    """Every test: the module's temporary cache, compilation on (whatever the caller's environment)."""
+    monkeypatch.setenv(compiled.CACHE, str(shared_cache))
+    monkeypatch.delenv(compiled.SWITCH, raising=False)
+
+
+def reference(function, *inputs):
+    """CasADi's virtual machine at each point (rows of ``inputs``): a list of ``(N, nnz_out)`` arrays."""
+    mapped = function.map(inputs[0].shape[0])
+    out = mapped(*[np.asarray(x).T for x in inputs])
+    out = out if isinstance(out, (list, tuple)) else [out]
+    return [np.asarray(o).T.reshape(inputs[0].shape[0], -1) for o in out]
+
+
+def run_kernel(kernel, inputs, sizes_out, extra_rows=3):
+    """The kernel on ``inputs``; the output arrays have ``extra_rows`` sentinel rows after the points'."""
+    N = inputs[0].shape[0]
+    inputs = [np.ascontiguousarray(x, dtype=float) for x in inputs]
+    outs = [np.full((N + extra_rows, s), 12345.0) for s in sizes_out]
+    kernel(N, *[x.ctypes.data for x in inputs], *[o.ctypes.data for o in outs])
+    for o in outs:
+        assert np.all(o[N:] == 12345.0), "the kernel wrote past its points"
+    return [o[:N] for o in outs]
+
+
+def every_operation():
+    """One function with each operation :mod:`invcal.model.vectorised` writes, including the logic."""
+    x = ca.SX.sym("x", 2)
+    a, b = x[0], x[1]
+    out = [a + b, a - b, a * b, a / b, -a, a ** 2, 2 * a, ca.sqrt(b), ca.fabs(a), a < b, a <= b, a == b,
+           a != b, ca.logic_and(a, b), ca.logic_or(a, b), ca.logic_not(a), ca.if_else(a < b, a, b),
+           ca.fmin(a, b), ca.fmax(a, b), ca.sin(a), ca.cos(a), ca.tan(a), ca.asin(b / 10), ca.acos(b / 10),
+           ca.atan(a), ca.exp(a / 10), ca.log(ca.fabs(b) + 1), 1.5, np.inf]
+    return ca.Function("every_op", [x], [ca.vertcat(*out)], ["x"], ["y"])
+
+
+@needs_kernel
+def test_every_operation_equals_casadi_bit_for_bit_including_nan_and_inf(rng):
+    f = every_operation()
+    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0, 1e-300, 3.0]
+    pairs = np.array([(u, v) for u in special for v in special])  # NaN rules of fmin, fmax, comparisons
+    X = np.vstack([pairs, rng.normal(0, 3, (37, 2))])  # 118 points: 29 groups of 4 and a part
+    kernel = vectorised.vector_kernel(f)
+    assert kernel is not None
+    with np.errstate(all="ignore"):
+        (got,) = run_kernel(kernel, [X], [f.nnz_out(0)])
+        (want,) = reference(f, X)
+    np.testing.assert_array_equal(got, want)  # exact; NaN equal to NaN
+
+
+@needs_kernel
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 7, 9])
+def test_a_partial_group_writes_its_own_rows_only(n, rng):
+    f = fk_jacobian_function(puma560_actual(), trig=True)
+    kernel = vectorised.vector_kernel(f)
+    c, s = cos_sin(rng.uniform(-3, 3, (n, 6)))
+    got = run_kernel(kernel, [c, s], [16, 36])  # the sentinel rows are checked there
+    for g, w in zip(got, reference(f, c, s)):
+        np.testing.assert_array_equal(g, w)
+
+
+@needs_kernel
+def test_sine_and_cosine_of_one_value_share_a_sincos_call_only_while_it_is_unchanged():
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("pairs", [x], [ca.vertcat(ca.sin(x[0]), ca.cos(x[0]), ca.cos(x[1]))])
+    source = vectorised.vector_source(f, "pairs")
+    assert source.count("v_sincos(w") == 1 and source.count("v_cos(w") == 1  # x[1] has no sine
+    X = np.array([[0.3, 1.1], [2.0, -0.4], [-7.0, 1e5]])
+    (got,) = run_kernel(vectorised.vector_kernel(f), [X], [3])
+    np.testing.assert_array_equal(got, reference(f, X)[0])
+
+
+@needs_kernel
+def test_the_newton_inverse_kernel_equals_casadi_compiled_map_and_the_virtual_machine(rng):
+    robot = puma560_actual()
+    T, q0 = area_targets(robot, 203, rng)
+    q0 = q0 + rng.normal(0, 0.05, q0.shape)  # some points need more than the compiled steps
+    f = newton_inverse_function(robot)
+    T16 = T.reshape(len(T), 16)
+    vector = BatchedFunction(f, 64)
+    casadi_c = BatchedFunction(f, 64, vector=False)
+    assert vector.engine == "vector" and casadi_c.engine == "casadi_c"
+    got, want_c, want_vm = vector(T16, q0), casadi_c(T16, q0), reference(f, T16, q0)
+    assert 0 < got[1].mean() < 1  # both verdicts occur
+    for g, c, v in zip(got, want_c, want_vm):
+        np.testing.assert_array_equal(g, c)
+        np.testing.assert_array_equal(g, v)
+
+
+@needs_kernel
+def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
+    robot = puma560_actual()
+    q = rng.uniform(-3, 3, (1003, 6))  # one thread's whole chunks, the other's, and a tail
+    fast, scalar = CompiledKinematics(robot, chunk=250), CompiledKinematics(robot, chunk=250, vector=False)
+    assert fast.engine == "vector" and scalar.engine == "casadi_c" and fast._batched.threads == 2
+    for a, b in zip(fast.fk_jacobian(q), scalar.fk_jacobian(q)):
+        np.testing.assert_array_equal(a, b)
+    T, q0 = area_targets(robot, 300, rng)
+    inv, inv_c = CompiledInverse(robot), CompiledInverse(robot, vector=False)
+    assert inv.engine == "vector" and inv_c.engine == "casadi_c"
+    for a, b in zip(inv.solve(T, q0), inv_c.solve(T, q0)):
+        np.testing.assert_array_equal(a, b)
+
+
+@needs_kernel
+def test_the_kernel_is_cached_on_disk_and_loaded_from_it(monkeypatch, tmp_path):
+    monkeypatch.setenv(compiled.CACHE, str(tmp_path))
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("cached_op", [x], [ca.sin(x) * 3.25])
+    vectorised._kernel.cache_clear()
+    assert vectorised.vector_kernel(f) is not None
+    assert compiled.EVENTS[-1][0] == "invcal_vec_cached_op" and compiled.EVENTS[-1][2] == "compiled"
+    libraries = sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".so")
+    assert len(libraries) == 1 and libraries[0].startswith("invcal_vec_cached_op_")
+    vectorised._kernel.cache_clear()  # as a new process: from the disk, not compiled again
+    assert vectorised.vector_kernel(f) is not None
+    assert compiled.EVENTS[-1][2] == "loaded"
+
+
+def test_no_kernel_when_compilation_is_off_or_the_processor_lacks_avx2(monkeypatch, rng):
+    f = fk_jacobian_function(puma560_actual(), trig=True)
+    monkeypatch.setenv(compiled.SWITCH, "0")
+    assert vectorised.vector_kernel(f) is None
+    batched = BatchedFunction(f, 16)
+    assert batched.engine == "casadi_vm" and not batched.compiled
+    monkeypatch.delenv(compiled.SWITCH)
+    monkeypatch.setattr(compiled, "_cpu_has_avx2", lambda: False)
+    assert vectorised.vector_kernel(f) is None
+    if compiled.compiler() is not None:
+        assert BatchedFunction(f, 16).engine == "casadi_c"
+
+
+def test_an_operation_it_does_not_write_leaves_the_function_to_casadi(rng):
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("atan2_op", [x], [ca.atan2(x[0], x[1])])
+    with pytest.raises(vectorised.Unsupported, match="atan2_op"):
+        vectorised.vector_source(f, "atan2_op")
+    batched = BatchedFunction(f, 8)
+    assert batched.engine != "vector"
+    X = rng.normal(size=(11, 2))
+    np.testing.assert_array_equal(batched(X)[0], reference(f, X)[0])
+
+
+def test_an_mx_function_is_refused_by_the_writer():
+    x = ca.MX.sym("x", 2)
+    with pytest.raises(ValueError, match="only SX"):
+        vectorised.vector_source(ca.Function("mx", [x], [2 * x]), "mx")
