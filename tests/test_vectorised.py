@@ -94,6 +94,20 @@ def test_a_partial_group_writes_its_own_rows_only(n, rng):
 
 
 @needs_kernel
+def test_vector_sines_and_cosines_are_within_glibcs_bound_of_the_scalar_ones(rng):
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("trig_only", [x], [ca.vertcat(ca.sin(x[0]), ca.cos(x[1]), ca.sin(x[1]) * 2.0)])
+    assert "_ZGVdN4v_sin(w" in vectorised.vector_source(f, "t", vector_trig=True)
+    X = np.vstack([rng.uniform(-10, 10, (401, 2)), [[0.0, np.pi], [1e-300, -np.pi / 2], [np.nan, np.inf]]])
+    with np.errstate(all="ignore"):
+        (got,) = run_kernel(vectorised.vector_kernel(f, vector_trig=True), [X], [3])
+        (want,) = reference(f, X)
+    # libmvec's documented bound is 4 ulp; values of at most 1 (2 for the doubled sine): 4 x 2.2e-16 x 2
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-15, equal_nan=True)
+    assert np.all(np.isnan(got[-1]))  # sin NaN and cos inf are NaN, as the scalar ones
+
+
+@needs_kernel
 def test_sine_and_cosine_of_one_value_share_a_sincos_call_only_while_it_is_unchanged():
     x = ca.SX.sym("x", 2)
     f = ca.Function("pairs", [x], [ca.vertcat(ca.sin(x[0]), ca.cos(x[0]), ca.cos(x[1]))])
@@ -127,8 +141,14 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
     q = rng.uniform(-3, 3, (1003, 6))  # one thread's whole chunks, the other's, and a tail
     fast, scalar = CompiledKinematics(robot, chunk=250), CompiledKinematics(robot, chunk=250, vector=False)
     assert fast.engine == "vector" and scalar.engine == "casadi_c" and fast._batched.threads == 2
-    for a, b in zip(fast.fk_jacobian(q), scalar.fk_jacobian(q)):
-        np.testing.assert_array_equal(a, b)
+    # the kernel takes cos q and sin q from libmvec itself, CasADi's C by angle addition from cos_sin's
+    # (libmvec too): different roundings, each trig value within 4 ulp (about 4.4e-16) of the exact one,
+    # which six links of at most 1 m carry into at most about 6 x 4 x 4.4e-16 x 1000 = 1e-11 mm
+    np.testing.assert_allclose(fast.fk_jacobian(q)[0], scalar.fk_jacobian(q)[0], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(fast.fk_jacobian(q)[1], scalar.fk_jacobian(q)[1], rtol=0, atol=1e-11)
+    T_ref, J_ref = robot.fk_jacobian(q)  # the numpy engine, the reference
+    np.testing.assert_allclose(fast.fk_jacobian(q)[0], T_ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(fast.fk_jacobian(q)[1], J_ref, rtol=0, atol=1e-11)
     T, q0 = area_targets(robot, 300, rng)
     inv, inv_c = CompiledInverse(robot), CompiledInverse(robot, vector=False)
     assert inv.engine == "vector" and inv_c.engine == "casadi_c"

@@ -54,7 +54,7 @@ def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name
     Tv = ca.SX.sym("T", 16)
     q0 = ca.SX.sym("q0", robot.n)
     q, converged, more = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
-    return ca.Function(name, [Tv, q0], [q, converged, more], ["T", "q0"], ["q", "converged", "more"])
+    return ca.Function(name, [Tv, q0], ca.cse([q, converged, more]), ["T", "q0"], ["q", "converged", "more"])
 
 
 class CompiledInverse:

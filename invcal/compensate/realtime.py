@@ -20,13 +20,16 @@ What the expression computes, per compensator:
   ``-∂e/∂q`` up to the rotation vector's Jacobian (the identity at ``e = 0``,
   so the steps converge quadratically to a solution of ``e = 0``), ``z`` the desired pose or the
   measurement-based target of :func:`~invcal.compensate.optimisation.measurement_targets`;
+  ``J^-1 e`` by an LU in a pivot order fixed for the robot (:mod:`~invcal.compensate.static_lu`: half
+  the operations of CasADi's symbolic QR; a step whose pivot falls below its bound fails the pose);
   the answer is used only if every step lowered the batched engine's cost ``Σ w e²`` or ended within
   the tolerances (:func:`newton_solve`), otherwise the pose goes to the batched engine. Its
   Levenberg-Marquardt steps (damped, with the rotation vector's exact Jacobian) take the same rule
   for their own steps, but they are other steps: that the two end at the same solution is what the
   tests check, on paths from the nominal joints and from starts perturbed by normal draws of
   0.05 and 0.3 rad standard deviation per joint;
-* Newton-Raphson: its iterations, with the 1-norm condition number check;
+* Newton-Raphson: its iterations, with the 1-norm condition number check (six joints: one inverse
+  of ``J`` by the same LU serves the step and the condition number);
 * Hopfield: the stable state of each iteration by a Cholesky factorisation
   of ``J^T Q J + Λ`` with the pivot check of
   :func:`~invcal.compensate.hopfield.hopfield_stable_state`;
@@ -83,6 +86,7 @@ from .optimisation import BatchedOptimisation, KinematicCalibration
 from .pisigma import PiSigma
 from .polynomial import PolynomialCompensator, monomial_terms
 from .solvers import WEIGHTS
+from .static_lu import lu_solve, pivot_order
 
 #: Newton steps of the optimisation-type compensators' expression. From the
 #: nominal joint values of the paper's calibration area (a few mm, a few
@@ -169,10 +173,11 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
     q : SX (n,)
         The last iterate.
     converged : SX
-        1 where the last iterate is within ``tol_mm`` and ``tol_rad`` and every step descended.
+        1 where the last iterate is within ``tol_mm`` and ``tol_rad`` and every step descended (and, six
+        joints, every step's pivots passed: :func:`invcal.compensate.static_lu.lu_solve`).
     more : SX
-        1 where every step descended but the last iterate is outside the tolerances: more steps from ``q``
-        (another call, ``q`` its start) may still be accepted.
+        1 where every step descended (its pivots passing) but the last iterate is outside the tolerances:
+        more steps from ``q`` (another call, ``q`` its start) may still be accepted.
 
     Notes
     -----
@@ -187,14 +192,16 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
     zs = ca.SX.sym("z", 4, 4)
     if n == 6:
         # ∂e/∂q = -[J_p; L(e_r)⁻¹ J_ω], the rotation vector's Jacobian L → I as e → 0: Newton on -J (the
-        # geometric Jacobian) converges quadratically too, at a fraction of the expression's size
+        # geometric Jacobian) converges quadratically too, at a fraction of the expression's size; an LU in
+        # a pivot order fixed for the robot, a step whose pivots fail failing the pose (static_lu)
         J, end = _geometric_jacobian(qs, robot)
         e = symbolic.pose_error(zs, end)
-        dq = -ca.solve(J, e)
+        x, pivots = lu_solve(J, e, pivot_order(robot))
+        dq = -x
     else:
         e = symbolic.pose_error(zs, _end_frame(qs, robot))
-        dq = _least_norm(ca.jacobian(e, qs), e, metric)
-    step = ca.Function("newton_step", [qs, zs], [qs - dq, e])
+        dq, pivots = _least_norm(ca.jacobian(e, qs), e, metric), ca.SX(1)
+    step = ca.Function("newton_step", [qs, zs], [qs - dq, e, pivots])
     error = ca.Function("pose_error", [qs, zs], [e])
 
     def within(err):
@@ -203,12 +210,13 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
     def cost(err):
         return ca.dot(w, err * err)
 
-    q, errors = q0, []
+    q, errors, solved = q0, [], 1
     for _ in range(steps):
-        q, e_start = step(q, z)
+        q, e_start, pivots = step(q, z)
         errors.append(e_start)
+        solved = solved * pivots
     errors.append(error(q, z))
-    descended = 1
+    descended = solved
     for before, after in zip(errors[:-1], errors[1:]):
         descended = descended * ca.logic_or(cost(after) <= cost(before), within(after))
     done = within(errors[-1])
@@ -260,13 +268,18 @@ def _newton_raphson(comp: NewtonRaphson, T, q0):
     n = jac_model.n
     w = joint_metric(jac_model, comp.joint_mm_per_rad)
     q, ok = q0, 1
+    order = pivot_order(jac_model) if n == 6 else None
     for _ in range(comp.iterations):
         J, _ = _geometric_jacobian(q, jac_model)
         dx = symbolic.pose_error(T, _end_frame(q, comp.identified))
         if n == 6:
-            Js = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w)) if np.any(w != 1.0) else ca.diag(scale) @ J
-            ok = ok * (_cond1(Js, ca.inv(Js)) <= comp.cond_limit)
-            q = q + ca.solve(J, dx)
+            # one inverse (static_lu; a failed pivot fails the pose) for the step and the condition number of
+            # Js = D J W^-1, whose inverse is W J^-1 D^-1
+            J_inv, pivots = lu_solve(J, ca.DM.eye(n), order)
+            Js = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w))
+            Js_inv = ca.diag(ca.DM(w)) @ J_inv @ ca.diag(1.0 / scale)
+            ok = ok * pivots * (_cond1(Js, Js_inv) <= comp.cond_limit)
+            q = q + J_inv @ dx
             continue
         # the batched step W^-1 A^+ D dx, A = D J W^-1: least-norm (n > 6) or least-squares (n < 6)
         A = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w))
@@ -520,9 +533,9 @@ class RealtimeCompensator:
         if retry:
             inputs, names = inputs + [start], names + ["q_start"]
         name = "realtime_" + getattr(self.compensator, "name", "compensator") + ("_retry" if retry else "")
-        return ca.Function(name, inputs, [q0 + dq, ok * _finite(dq), q_newton,
-                                          more * _finite(q_newton) * _finite(dq)], names,
-                           ["q", "ok", "q_newton", "more"])
+        outputs = [q0 + dq, ok * _finite(dq), q_newton, more * _finite(q_newton) * _finite(dq)]
+        # one evaluation of each common subexpression (the measured target's and the first step's chain at q0)
+        return ca.Function(name, inputs, ca.cse(outputs), names, ["q", "ok", "q_newton", "more"])
 
     def _bind(self, function, inputs, outputs):
         """The evaluator of ``function`` on the instance's arrays (outputs shared by both expressions: they run

@@ -335,6 +335,8 @@ class BatchedFunction:
         (CasADi's map only.)
     vector : bool
         Whether to use the four-point kernel where it can (``False``: CasADi's map always).
+    vector_trig : bool
+        The kernel's sines and cosines by ``libmvec`` (:func:`invcal.model.vectorised.vector_source`).
 
     Attributes
     ----------
@@ -350,7 +352,8 @@ class BatchedFunction:
     ``4 x 4`` output comes back as its transpose flattened row-wise.
     """
 
-    def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=(), vector=True):
+    def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=(), vector=True,
+                 vector_trig=False):
         self.chunk = int(chunk)
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
@@ -366,7 +369,7 @@ class BatchedFunction:
         if vector and not self.shared:
             from .vectorised import vector_kernel
 
-            self.kernel = vector_kernel(function)
+            self.kernel = vector_kernel(function, vector_trig)
         if self.kernel is not None:
             self.mapped, self.compiled, self.engine = None, True, "vector"
         else:

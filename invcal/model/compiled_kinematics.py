@@ -37,9 +37,10 @@ def fk_jacobian_function(robot, name="fk_jacobian", trig=False) -> ca.Function:
 class CompiledKinematics:
     """``fk_jacobian`` of a :class:`~invcal.DHRobot` through compiled C.
 
-    The joints' cosines and sines are taken first, for all points at once, by glibc's vector functions
-    (:func:`invcal.model.compiled.cos_sin`: the scalar ones cost about 60 % of a point's evaluation); the
-    compiled chain takes them as its inputs.
+    The joints' cosines and sines come from glibc's vector functions (``libmvec``, within 4 ulp of the
+    scalar ones, which cost about 60 % of a point's evaluation): inside the four-point kernel
+    (:mod:`invcal.model.vectorised`) where the processor has AVX2, else first, for all points at once
+    (:func:`invcal.model.compiled.cos_sin`), as the inputs of CasADi's C of the chain.
 
     Parameters
     ----------
@@ -59,8 +60,15 @@ class CompiledKinematics:
     """
 
     def __init__(self, robot, chunk=1000, vector=True):
+        from .vectorised import vector_kernel
+
         self.n = robot.n
-        self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk, vector=vector)
+        fused = fk_jacobian_function(robot)  # q in: the kernel takes the cosines and sines itself
+        self._takes_q = vector and vector_kernel(fused, vector_trig=True) is not None
+        if self._takes_q:
+            self._batched = BatchedFunction(fused, chunk, vector_trig=True)
+        else:
+            self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk, vector=vector)
         self.compiled = self._batched.compiled
         self.engine = self._batched.engine
 
@@ -91,7 +99,11 @@ class CompiledKinematics:
             if T.shape != batch + (4, 4) or J.shape != batch + (6, self.n):
                 raise ValueError(f"out: need T {batch + (4, 4)} and J {batch + (6, self.n)}, got {T.shape} and "
                                  f"{J.shape}")
-            self._batched(*cos_sin(q.reshape(-1, self.n)), out=(T, J))
+            self._batched(*self._inputs(q), out=(T, J))
             return T, J
-        T, J = self._batched(*cos_sin(q.reshape(-1, self.n)))
+        T, J = self._batched(*self._inputs(q))
         return T.reshape(batch + (4, 4)), J.reshape(batch + (6, self.n))
+
+    def _inputs(self, q):
+        q = q.reshape(-1, self.n)
+        return (q,) if self._takes_q else cos_sin(q)

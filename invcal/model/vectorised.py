@@ -124,8 +124,11 @@ def _literal(value: float) -> str:
     return value.hex()  # exact: a C99 hexadecimal floating constant
 
 
-def vector_source(function: ca.Function, symbol: str) -> str:
+def vector_source(function: ca.Function, symbol: str, vector_trig: bool = False) -> str:
     """C of ``void symbol(long n, const double *in_0, ..., double *out_0, ...)``: ``function`` at ``n`` points.
+
+    ``vector_trig``: sines and cosines by glibc's vector functions (``libmvec``, four lanes a call, within
+    4 ulp of the scalar ones) instead of the scalar C library's lane by lane: then not bit for bit CasADi's C.
 
     Raises :class:`Unsupported` for an SX function with an operation this module does not write, or an
     output nonzero no instruction writes; ``ValueError`` for a function that is not SX.
@@ -147,6 +150,8 @@ def vector_source(function: ca.Function, symbol: str) -> str:
             written.add((res[0], res[1]))
         elif op == ca.OP_CONST:
             body.append(f"w{res[0]} = _mm256_set1_pd({_literal(function.instruction_constant(k))});")
+        elif vector_trig and op in (ca.OP_SIN, ca.OP_COS):
+            body.append(f"w{res[0]} = _ZGVdN4v_{'sin' if op == ca.OP_SIN else 'cos'}(w{args[0]});")
         elif k in partner:  # one of a sine and cosine of the same value: one sincos for both
             first = partner[k]
             if first is None:
@@ -169,6 +174,7 @@ def vector_source(function: ca.Function, symbol: str) -> str:
     work = ", ".join(f"w{i}" for i in range(max(function.sz_w(), 1)))
     return "\n".join([
         _PRELUDE,
+        "V _ZGVdN4v_sin(V x);\nV _ZGVdN4v_cos(V x);" if vector_trig else "",
         f"void {symbol}({', '.join(params)}) {{",
         "  const V ONE = _mm256_set1_pd(1.0), ZERO = _mm256_setzero_pd(), SIGN = _mm256_set1_pd(-0.0);",
         f"  V {work};",
@@ -205,19 +211,19 @@ def _sincos_pairs(ops):
 
 
 @lru_cache(maxsize=64)
-def _kernel(source: str, symbol: str, n_args: int, cc: tuple):
+def _kernel(source: str, symbol: str, n_args: int, cc: tuple, libraries: tuple = ("-lm",)):
     """The compiled ``source`` (its ``symbol``) by the compiler ``cc`` (:func:`~invcal.model.compiled.compiler`),
     loaded once per process and compiler."""
     import ctypes
 
-    key = _c._key(source, cc[1], " ".join(FLAGS), sys.platform, platform.machine())
+    key = _c._key(source, cc[1], " ".join(FLAGS + libraries), sys.platform, platform.machine())
 
     def generate(build):
         path = Path(build) / f"{symbol}.c"
         path.write_text(source)
         return path
 
-    function, failure = _c._cached(symbol, key, generate, list(cc[0]), FLAGS, ("-lm",),
+    function, failure = _c._cached(symbol, key, generate, list(cc[0]), FLAGS, libraries,
                                    lambda library: getattr(ctypes.CDLL(str(library)), symbol))
     if failure is not None:
         _c.EVENTS.append((symbol, failure, "fallback", 0.0))
@@ -227,8 +233,10 @@ def _kernel(source: str, symbol: str, n_args: int, cc: tuple):
     return function
 
 
-def vector_kernel(function: ca.Function):
+def vector_kernel(function: ca.Function, vector_trig: bool = False):
     """The compiled four-point kernel of ``function`` (see the module's notes), or ``None``.
+
+    ``vector_trig``: as :func:`vector_source` (linked with ``libmvec``).
 
     ``None`` when compilation is off (``INVCAL_COMPILE=0``), without a compiler, on a processor without
     AVX2, for a function that is not SX or has an operation :func:`vector_source` does not write, or when
@@ -239,10 +247,11 @@ def vector_kernel(function: ca.Function):
     cc = _c.compiler()
     if cc is None:
         return None  # CasADi's map falls back too, and says so
-    symbol = f"invcal_vec_{function.name()}"
+    symbol = f"invcal_vec_{function.name()}" + ("_mvec" if vector_trig else "")
     try:
-        source = vector_source(function, symbol)
+        source = vector_source(function, symbol, vector_trig)
     except (Unsupported, ValueError) as exc:
         _c.EVENTS.append((symbol, str(exc), "fallback", 0.0))
         return None
-    return _kernel(source, symbol, function.n_in() + function.n_out(), (tuple(cc[0]), cc[1]))
+    return _kernel(source, symbol, function.n_in() + function.n_out(), (tuple(cc[0]), cc[1]),
+                   ("-lmvec", "-lm") if vector_trig else ("-lm",))
