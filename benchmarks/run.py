@@ -260,7 +260,8 @@ def task_fk_jacobian(ctx):
     engines = {"vector": "compiled C, 4 points at once (AVX2)", "casadi_c": "CasADi C, one point at a time",
                "casadi_vm": "NOT compiled (fallback)"}
     trig = "cos/sin by libmvec (AVX2)" if cos_sin_compiled() else "cos/sin by numpy"
-    how = f"{engines[compiled.engine]}, {compiled._batched.threads} threads, {trig}"
+    how = (f"{engines[compiled.engine]}, {compiled._batched.threads} threads, "
+           + ("cos/sin by libmvec inside the kernel" if compiled._takes_q else trig))
     rows = [row("fk_jacobian", "invcal_batched", N, ours, residual, target="<= 0.5 us/point",
                 target_met=ours <= 0.5),
             row("fk_jacobian", "invcal_compiled", N, alloc_c, residual_c, target="<= 0.1 us/point",

@@ -119,14 +119,18 @@ def test_compiled_kinematics_equal_the_numpy_engine(rng):
 
 
 @needs_compiler
+@pytest.mark.parametrize("vector", [False, True], ids=["casadi-map", "four-point-kernel"])
 @pytest.mark.parametrize("trig", [False, True], ids=["q", "cos-sin"])
-def test_batched_function_threads_and_chunks_give_identical_results(rng, trig):
-    """Both forms of the chain: of ``q``, and of its cosines and sines (:class:`CompiledKinematics`'s)."""
+def test_batched_function_threads_and_chunks_give_identical_results(rng, trig, vector):
+    """Both forms of the chain: of ``q``, and of its cosines and sines (:class:`CompiledKinematics`'s); both
+    engines (CasADi's map pads the last chunk; the kernel takes any number of points)."""
     robot = puma560()
-    q = rng.uniform(-np.pi, np.pi, (2537, 6))  # 25 whole chunks of 100 and a padded one of 37
-    one = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=1)
-    two = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=2)
+    q = rng.uniform(-np.pi, np.pi, (2537, 6))  # 25 whole chunks of 100 and a partial one of 37
+    one = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=1, vector=vector)
+    two = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=2, vector=vector)
     assert one.compiled and two.compiled
+    if not vector:
+        assert one.engine == "casadi_c"
     args = (lambda x: cos_sin(x)) if trig else (lambda x: (x,))
     T1, J1 = one(*args(q))
     T2, J2 = two(*args(q))
@@ -136,12 +140,12 @@ def test_batched_function_threads_and_chunks_give_identical_results(rng, trig):
     np.testing.assert_array_equal(J1, J2)
     T_ref, J_ref = robot.fk_jacobian(q)
     assert_kinematics_close(T1.reshape(-1, 4, 4), J1.reshape(-1, 6, 6), T_ref, J_ref)
-    # one whole chunk and a padded one: the two threads take one each (the same inputs: cos_sin of fewer
+    # one whole chunk and a partial one: the two threads take one each (the same inputs: cos_sin of fewer
     # values may round its last ones otherwise, by its scalar tail)
     T_some, J_some = two(*(a[:137] for a in args(q)))
     np.testing.assert_array_equal(T_some, T1[:137])
     np.testing.assert_array_equal(J_some, J1[:137])
-    # a padded chunk's padding does not leak: the last point alone gives the same row
+    # a partial chunk (CasADi's map: padded) leaks nothing: the last point alone gives the same row
     T_last, J_last = one(*args(q[-1:]))
     np.testing.assert_array_equal(T_last, T1[-1:])
     np.testing.assert_array_equal(J_last, J1[-1:])

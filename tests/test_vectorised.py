@@ -11,6 +11,8 @@ a reordered sum, a vector sine) would fail these tests.
 
 from __future__ import annotations
 
+import os
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -22,7 +24,7 @@ from invcal.model.compiled import BatchedFunction, cos_sin
 from invcal.model.compiled_kinematics import CompiledKinematics, fk_jacobian_function
 from invcal.model.puma560 import puma560_actual
 
-needs_kernel = pytest.mark.skipif(compiled.compiler() is None or not compiled._cpu_has_avx2(),
+needs_kernel = pytest.mark.skipif(compiled.compiler() is None or not compiled.cpu_has_avx2(),
                                   reason="no C compiler or no AVX2")
 
 
@@ -36,6 +38,15 @@ def isolated(monkeypatch, shared_cache):
     """Every test: the module's temporary cache, compilation on (whatever the caller's environment)."""
     monkeypatch.setenv(compiled.CACHE, str(shared_cache))
     monkeypatch.delenv(compiled.SWITCH, raising=False)
+
+
+def assert_same_bits(got, want):
+    """Equal bit for bit: +0 and -0 told apart, every NaN taken as one (their payloads are not compared)."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape
+    nan = np.isnan(got)
+    np.testing.assert_array_equal(nan, np.isnan(want))
+    np.testing.assert_array_equal(got[~nan].view(np.uint64), want[~nan].view(np.uint64))
 
 
 def reference(function, *inputs):
@@ -61,11 +72,19 @@ def every_operation():
     """One function with each operation :mod:`invcal.model.vectorised` writes, including the logic."""
     x = ca.SX.sym("x", 2)
     a, b = x[0], x[1]
-    out = [a + b, a - b, a * b, a / b, -a, a ** 2, 2 * a, ca.sqrt(b), ca.fabs(a), a < b, a <= b, a == b,
-           a != b, ca.logic_and(a, b), ca.logic_or(a, b), ca.logic_not(a), ca.if_else(a < b, a, b),
+    out = [a + b, a - b, a * b, a / b, -a, a ** 2, a + a, 1 / b, ca.sqrt(b), ca.fabs(a), a < b, a <= b,
+           a == b, a != b, ca.logic_and(a, b), ca.logic_or(a, b), ca.logic_not(a), ca.if_else(a < b, a, b),
            ca.fmin(a, b), ca.fmax(a, b), ca.sin(a), ca.cos(a), ca.tan(a), ca.asin(b / 10), ca.acos(b / 10),
-           ca.atan(a), ca.exp(a / 10), ca.log(ca.fabs(b) + 1), 1.5, np.inf]
+           ca.atan(a), ca.exp(a / 10), ca.log(ca.fabs(b) + 1), 1.5, np.inf, -np.inf, np.nan, a]
     return ca.Function("every_op", [x], [ca.vertcat(*out)], ["x"], ["y"])
+
+
+def test_the_test_function_has_every_operation_the_writer_knows():
+    f = every_operation()
+    used = {f.instruction_id(k) for k in range(f.n_instructions())}
+    written = set(vectorised._BINARY) | set(vectorised._UNARY) | set(vectorised._LIBM)
+    missing = written - used - {ca.OP_ASSIGN}  # CasADi emits no assignment in an SX function's algorithm
+    assert not missing, sorted(missing)
 
 
 @needs_kernel
@@ -78,8 +97,16 @@ def test_every_operation_equals_casadi_bit_for_bit_including_nan_and_inf(rng):
     assert kernel is not None
     with np.errstate(all="ignore"):
         (got,) = run_kernel(kernel, [X], [f.nnz_out(0)])
-        (want,) = reference(f, X)
-    np.testing.assert_array_equal(got, want)  # exact; NaN equal to NaN
+        (casadi_c,) = BatchedFunction(f, 8, vector=False)(X)  # CasADi's C of one point at a time
+        (vm,) = reference(f, X)
+    assert_same_bits(got, casadi_c)  # the signs of zeros included (fmin, fmax, negation of 0)
+    # and the virtual machine's, but for fmin and fmax of +0 and -0, whose sign IEEE 754 leaves open: the C
+    # library's (and the kernel's) is the second argument's, CasADi's virtual machine's the first's
+    tie = (X[:, 0] == 0) & (X[:, 1] == 0) & (np.signbit(X[:, 0]) != np.signbit(X[:, 1]))
+    columns = [18, 19]  # fmin, fmax in every_operation
+    assert np.all(np.signbit(got[tie][:, columns]) == np.signbit(X[tie][:, [1]]))
+    vm[np.ix_(tie, columns)] = got[np.ix_(tie, columns)]
+    assert_same_bits(got, vm)
 
 
 @needs_kernel
@@ -90,7 +117,7 @@ def test_a_partial_group_writes_its_own_rows_only(n, rng):
     c, s = cos_sin(rng.uniform(-3, 3, (n, 6)))
     got = run_kernel(kernel, [c, s], [16, 36])  # the sentinel rows are checked there
     for g, w in zip(got, reference(f, c, s)):
-        np.testing.assert_array_equal(g, w)
+        assert_same_bits(g, w)
 
 
 @needs_kernel
@@ -107,6 +134,18 @@ def test_vector_sines_and_cosines_are_within_glibcs_bound_of_the_scalar_ones(rng
     assert np.all(np.isnan(got[-1]))  # sin NaN and cos inf are NaN, as the scalar ones
 
 
+def test_sincos_pairs_only_while_the_argument_is_unchanged():
+    SIN, COS, MUL, OUT = ca.OP_SIN, ca.OP_COS, ca.OP_MUL, ca.OP_OUTPUT
+    pairs = vectorised._sincos_pairs
+    assert pairs([(SIN, [3], [5]), (COS, [3], [6])]) == {0: None, 1: 0}
+    assert pairs([(SIN, [3], [5]), (OUT, [5], [0, 0]), (COS, [3], [6])]) == {0: None, 2: 0}  # an output writes no register
+    assert pairs([(SIN, [3], [5]), (MUL, [3, 2], [3]), (COS, [3], [6])]) == {}  # w3 overwritten in between
+    assert pairs([(SIN, [3], [3]), (COS, [3], [6])]) == {}  # the sine overwrites its own argument
+    assert pairs([(COS, [3], [5]), (SIN, [3], [3])]) == {0: None, 1: 0}  # the partner may: it reads w3 first
+    assert pairs([(SIN, [3], [5]), (SIN, [3], [6]), (COS, [3], [7])]) == {0: None, 2: 0}
+    assert pairs([(SIN, [3], [5]), (COS, [4], [6])]) == {}  # other arguments
+
+
 @needs_kernel
 def test_sine_and_cosine_of_one_value_share_a_sincos_call_only_while_it_is_unchanged():
     x = ca.SX.sym("x", 2)
@@ -115,7 +154,7 @@ def test_sine_and_cosine_of_one_value_share_a_sincos_call_only_while_it_is_uncha
     assert source.count("v_sincos(w") == 1 and source.count("v_cos(w") == 1  # x[1] has no sine
     X = np.array([[0.3, 1.1], [2.0, -0.4], [-7.0, 1e5]])
     (got,) = run_kernel(vectorised.vector_kernel(f), [X], [3])
-    np.testing.assert_array_equal(got, reference(f, X)[0])
+    assert_same_bits(got, reference(f, X)[0])
 
 
 @needs_kernel
@@ -131,8 +170,8 @@ def test_the_newton_inverse_kernel_equals_casadi_compiled_map_and_the_virtual_ma
     got, want_c, want_vm = vector(T16, q0), casadi_c(T16, q0), reference(f, T16, q0)
     assert 0 < got[1].mean() < 1  # both verdicts occur
     for g, c, v in zip(got, want_c, want_vm):
-        np.testing.assert_array_equal(g, c)
-        np.testing.assert_array_equal(g, v)
+        assert_same_bits(g, c)
+        assert_same_bits(g, v)
 
 
 @needs_kernel
@@ -140,7 +179,8 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
     robot = puma560_actual()
     q = rng.uniform(-3, 3, (1003, 6))  # one thread's whole chunks, the other's, and a tail
     fast, scalar = CompiledKinematics(robot, chunk=250), CompiledKinematics(robot, chunk=250, vector=False)
-    assert fast.engine == "vector" and scalar.engine == "casadi_c" and fast._batched.threads == 2
+    assert fast.engine == "vector" and scalar.engine == "casadi_c"
+    assert fast._batched.threads == min(2, os.cpu_count() or 1)
     # the kernel takes cos q and sin q from libmvec itself, CasADi's C by angle addition from cos_sin's
     # (libmvec too): different roundings, each trig value within 4 ulp (about 4.4e-16) of the exact one,
     # which six links of at most 1 m carry into at most about 6 x 4 x 4.4e-16 x 1000 = 1e-11 mm
@@ -153,7 +193,7 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
     inv, inv_c = CompiledInverse(robot), CompiledInverse(robot, vector=False)
     assert inv.engine == "vector" and inv_c.engine == "casadi_c"
     for a, b in zip(inv.solve(T, q0), inv_c.solve(T, q0)):
-        np.testing.assert_array_equal(a, b)
+        assert_same_bits(a, b)
 
 
 @needs_kernel
@@ -178,7 +218,7 @@ def test_no_kernel_when_compilation_is_off_or_the_processor_lacks_avx2(monkeypat
     batched = BatchedFunction(f, 16)
     assert batched.engine == "casadi_vm" and not batched.compiled
     monkeypatch.delenv(compiled.SWITCH)
-    monkeypatch.setattr(compiled, "_cpu_has_avx2", lambda: False)
+    monkeypatch.setattr(compiled, "cpu_has_avx2", lambda: False)
     assert vectorised.vector_kernel(f) is None
     if compiled.compiler() is not None:
         assert BatchedFunction(f, 16).engine == "casadi_c"
@@ -192,7 +232,7 @@ def test_an_operation_it_does_not_write_leaves_the_function_to_casadi(rng):
     batched = BatchedFunction(f, 8)
     assert batched.engine != "vector"
     X = rng.normal(size=(11, 2))
-    np.testing.assert_array_equal(batched(X)[0], reference(f, X)[0])
+    assert_same_bits(batched(X)[0], reference(f, X)[0])
 
 
 def test_an_mx_function_is_refused_by_the_writer():

@@ -262,6 +262,11 @@ def _within(dq, limits):
     return ca.logic_all(ca.fabs(dq) <= ca.DM(limits))
 
 
+#: Newton-Raphson's step ``dq`` (six joints) is used only if ``max |D (J dq - dx)| <= STEP_RESIDUAL max |D dx|``
+#: (``D`` the balance of mm and rad): the fixed-order LU's answer verified, not assumed.
+STEP_RESIDUAL = 1e-9
+
+
 def _newton_raphson(comp: NewtonRaphson, T, q0):
     jac_model = comp.nominal if comp.jacobian == "nominal" else comp.identified
     scale = ca.DM([1.0, 1.0, 1.0] + [comp.balance_mm_per_rad] * 3)
@@ -274,12 +279,16 @@ def _newton_raphson(comp: NewtonRaphson, T, q0):
         dx = symbolic.pose_error(T, _end_frame(q, comp.identified))
         if n == 6:
             # one inverse (static_lu; a failed pivot fails the pose) for the step and the condition number of
-            # Js = D J W^-1, whose inverse is W J^-1 D^-1
+            # Js = D J W^-1, whose inverse is W J^-1 D^-1; the step's residual D (J dq - dx) checked against
+            # D dx (a backward-stable solve leaves about cond x 1e-16 of it, cond <= cond_limit)
             J_inv, pivots = lu_solve(J, ca.DM.eye(n), order)
             Js = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w))
             Js_inv = ca.diag(ca.DM(w)) @ J_inv @ ca.diag(1.0 / scale)
-            ok = ok * pivots * (_cond1(Js, Js_inv) <= comp.cond_limit)
-            q = q + J_inv @ dx
+            step = J_inv @ dx
+            residual = ca.mmax(ca.fabs(scale * (J @ step - dx)))
+            ok = ok * pivots * (_cond1(Js, Js_inv) <= comp.cond_limit) * (
+                residual <= STEP_RESIDUAL * ca.mmax(ca.fabs(scale * dx)))
+            q = q + step
             continue
         # the batched step W^-1 A^+ D dx, A = D J W^-1: least-norm (n > 6) or least-squares (n < 6)
         A = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w))

@@ -3,31 +3,57 @@
 A compiled expression cannot branch, so partial pivoting (choosing each
 pivot by the values at hand) would cost a selection over every remaining
 row; CasADi's symbolic ``solve`` takes a Gram-Schmidt QR instead, about
-twice the operations of an LU. Here the pivots are chosen once per robot
-(:func:`pivot_order`): greedy complete pivoting over the robot's geometric
-Jacobians at seeded random joint values, each step taking the (row,
-column) whose pivot, relative to the largest entry of its row, has the
-largest 10 % quantile over the samples. :func:`lu_solve` eliminates in that
-order and returns, beside the solution, whether every pivot was at least
-:data:`RELATIVE_PIVOT` times the largest entry of its row at the values at
-hand: where one was not, the caller treats the step as failed (the
-real-time path and the compiled inverse then hand the pose to the batched
-engine, which pivots as it goes), so a pivot order that does not suit a
-pose costs time, never accuracy: their answers are accepted on the pose
-error they reach, not on the solve's.
+twice the operations of this LU with its checks (328 CasADi instructions against 603 for a 6 x 6
+solve; ``tests/test_static_lu.py`` counts them).
+Here the pivots are chosen once per robot (:func:`pivot_order`): the rows
+are weighed by fixed powers of two that bring each row's typical largest
+entry to about 1 (the Jacobian mixes mm and rad), and greedy complete
+pivoting over the weighed Jacobians at seeded random joint values takes,
+step by step, the (row, column) whose pivot, relative to the largest entry
+of its column among the rows left, has the largest 10 % quantile over the
+samples. :func:`lu_solve` eliminates in that order and returns, beside the
+solution, whether every pivot passed two checks at the values at hand:
+
+* at least :data:`THRESHOLD` times the largest weighed entry of its column
+  among the rows left (threshold pivoting on the weighed rows: every
+  multiplier at most ``1 / THRESHOLD``, which bounds the elimination's growth);
+* the last pivot, its column's only entry left, larger than :data:`SINGULAR`
+  times the largest entry of its own row of ``A`` (a near-singular ``A`` shows
+  there: the threshold bounds the pivots before it).
+
+The threshold is loose (1e-6) because the answers are verified afterwards:
+where a check fails, the caller treats the step as failed (the real-time path
+and the compiled inverse hand the pose to the batched engine, which pivots
+as it goes); the optimisation-type paths accept an answer only on the pose
+error it reaches, and Newton-Raphson's also checks each step's residual
+``J dq - dx``, so an order that does not suit a pose costs time, not accuracy.
+A threshold of 1e-3 failed about 0.1 % of random Puma poses (5,000 within its
+joint limits) and 1 % of the calibration area's (400 points); 1e-6 none of them.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import casadi as ca
 import numpy as np
 
-#: A pivot below this fraction of the largest entry of its row (at the values at hand) fails the solve.
-RELATIVE_PIVOT = 1e-8
+#: A pivot below this fraction of the largest weighed entry of its column (rows left) fails the solve (see the
+#: module's notes for why it is loose).
+THRESHOLD = 1e-6
+#: A last pivot at most this fraction of the largest entry of its row of ``A`` fails the solve (near-singular).
+SINGULAR = 1e-10
 #: Joint samples and the seed of :func:`pivot_order` (fixed: the same robot, the same order, the same bytes).
 SAMPLES, SEED = 64, 20240601
 #: Where a joint has no finite limit: revolute joints sampled over a turn (rad), prismatic ones over this (mm).
 PRISMATIC_SPAN_MM = 500.0
+
+
+class StaticPivots(NamedTuple):
+    """A robot's elimination plan: ``order`` six ``(row, column)`` pairs, ``row_weights`` (6,) powers of two."""
+
+    order: list
+    row_weights: tuple
 
 
 def _samples(robot, count, seed):
@@ -42,8 +68,8 @@ def _samples(robot, count, seed):
     return np.random.default_rng(seed).uniform(lower, upper, (count, n))
 
 
-def pivot_order(robot, samples=SAMPLES, seed=SEED):
-    """The elimination order for the robot's ``(6, 6)`` geometric Jacobian: six ``(row, column)`` pairs.
+def pivot_order(robot, samples=SAMPLES, seed=SEED) -> StaticPivots:
+    """The elimination plan for the robot's ``(6, 6)`` geometric Jacobian (see the module's notes).
 
     Parameters
     ----------
@@ -54,46 +80,50 @@ def pivot_order(robot, samples=SAMPLES, seed=SEED):
 
     Returns
     -------
-    list of (int, int)
-        Greedy complete pivoting on the samples (see the module's notes); every row and column once.
+    StaticPivots
+        Every row and column once in ``order``.
     """
     if robot.n != 6:
         raise ValueError(f"the static LU solves a square 6 x 6 Jacobian; the robot has {robot.n} joints")
     _, J = robot.fk_jacobian(_samples(robot, samples, seed))
     J = np.array(J, dtype=float)
+    typical = np.median(np.abs(J).max(axis=2), axis=0)  # (6,) each row's typical largest entry
+    weights = np.where(typical > 0, 2.0 ** -np.round(np.log2(np.where(typical > 0, typical, 1.0))), 1.0)
+    J = J * weights[:, None]
     rows, cols, order = list(range(6)), list(range(6)), []
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for _ in range(6):
-            best = None
+    for _ in range(6):
+        best = None
+        for c in cols:
+            column = np.abs(J[:, rows, c]).max(axis=1)
             for r in rows:
-                scale = np.abs(J[:, r, :]).max(axis=1)
-                for c in cols:
-                    score = np.nan_to_num(np.quantile(np.abs(J[:, r, c]) / scale, 0.1))
-                    if best is None or score > best[0]:
-                        best = (score, r, c)
-            _, r, c = best
-            order.append((r, c))
-            others = [x for x in rows if x != r]
-            factor = np.nan_to_num(J[:, others, c] / J[:, r, c][:, None])
-            J[:, others, :] -= factor[:, :, None] * J[:, r, None, :]
-            rows.remove(r)
-            cols.remove(c)
-    return order
+                ratio = np.divide(np.abs(J[:, r, c]), column, out=np.zeros(len(J)), where=column > 0)
+                score = float(np.quantile(ratio, 0.1))
+                if best is None or score > best[0]:
+                    best = (score, r, c)
+        _, r, c = best
+        order.append((r, c))
+        others = [x for x in rows if x != r]
+        pivot = J[:, r, c]
+        factor = np.divide(J[:, others, c], pivot[:, None], out=np.zeros((len(J), len(others))),
+                           where=pivot[:, None] != 0)
+        J[:, others, :] -= factor[:, :, None] * J[:, r, None, :]
+        rows.remove(r)
+        cols.remove(c)
+    return StaticPivots(order, tuple(float(w) for w in weights))
 
 
-def lu_solve(A, b, order, rel_pivot=RELATIVE_PIVOT):
-    """``(x, ok)``: the solution of ``A x = b`` by elimination in ``order`` (SX), and 1 where every pivot passed.
+def lu_solve(A, b, pivots: StaticPivots, threshold=THRESHOLD, singular=SINGULAR):
+    """``(x, ok)``: the solution of ``A x = b`` by elimination in ``pivots.order`` (SX), and 1 where every pivot passed.
 
     Parameters
     ----------
     A : casadi SX, (n, n)
     b : casadi SX, (n, m)
         One right-hand side per column (the identity: the inverse).
-    order : list of (int, int)
-        :func:`pivot_order`'s pairs: the ``k``-th pivot is ``A[r, c]`` after ``k`` eliminations.
-    rel_pivot : float
-        A pivot must be larger in magnitude than ``rel_pivot`` times the largest entry of its row (after the
-        eliminations before it).
+    pivots : StaticPivots
+        :func:`pivot_order`'s plan: the ``k``-th pivot is ``A[r, c]`` after ``k`` eliminations.
+    threshold, singular : float
+        The checks of the module's notes.
 
     Returns
     -------
@@ -101,26 +131,35 @@ def lu_solve(A, b, order, rel_pivot=RELATIVE_PIVOT):
     ok : casadi SX
         1 where every pivot passed, else 0 (``x`` is then not to be used; it may hold inf or NaN).
     """
+    order, weights = pivots.order, pivots.row_weights
     n = A.shape[0]
-    if sorted(r for r, _ in order) != list(range(n)) or sorted(c for _, c in order) != list(range(n)):
-        raise ValueError(f"order must use every row and column of the {n} x {n} matrix once, got {order}")
+    if sorted(r for r, _ in order) != list(range(n)) or sorted(c for _, c in order) != list(range(n)) \
+            or len(weights) != n:
+        raise ValueError(f"order must use every row and column of the {n} x {n} matrix once, and weigh each "
+                         f"row, got {order} and {weights}")
     M = [[A[i, j] for j in range(n)] for i in range(n)]
     rhs = [b[i, :] for i in range(n)]
-    done, inverse, ok = [], {}, 1
-    for r, c in order:
-        free = [j for j, _ in enumerate(M[r]) if j not in [cc for _, cc in order[:len(done)]]]
-        scale = ca.mmax(ca.fabs(ca.vertcat(*[M[r][j] for j in free])))
-        ok = ok * (ca.fabs(M[r][c]) > rel_pivot * scale)
-        inverse[r] = 1 / M[r][c]
-        for i in range(n):
-            if i == r or i in done:
+    done, used, inverse, ok = [], [], {}, 1
+    for k, (r, c) in enumerate(order):
+        pivot = M[r][c]
+        left = [i for i in range(n) if i not in done]
+        if k < n - 1:
+            column = ca.mmax(ca.vertcat(*[weights[i] * ca.fabs(M[i][c]) for i in left]))
+            ok = ok * (weights[r] * ca.fabs(pivot) >= threshold * column)
+        else:  # the last is its column's only entry left: checked against its row of A instead
+            row = ca.mmax(ca.fabs(ca.vertcat(*[A[r, j] for j in range(n)])))
+            ok = ok * (ca.fabs(pivot) > singular * row)
+        inverse[r] = 1 / pivot
+        free = [j for j in range(n) if j not in used and j != c]
+        for i in left:
+            if i == r:
                 continue
             f = M[i][c] * inverse[r]
             for j in free:
-                if j != c:
-                    M[i][j] = M[i][j] - f * M[r][j]
+                M[i][j] = M[i][j] - f * M[r][j]
             rhs[i] = rhs[i] - f * rhs[r]
         done.append(r)
+        used.append(c)
     x = [None] * n
     for k in reversed(range(n)):
         r, c = order[k]

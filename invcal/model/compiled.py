@@ -16,8 +16,10 @@ rounding) when no compiler is found or compiling fails; a warning says
 which. Every compilation or load is recorded in :data:`EVENTS` (for the
 benchmarks, which report compile time apart from per-point figures).
 
-:class:`BatchedFunction` evaluates a one-point function over many points
-through a compiled ``map`` over a fixed chunk, on preallocated buffers.
+:class:`BatchedFunction` evaluates a one-point function over many points, a
+fixed chunk per compiled call: four points at once through
+:mod:`invcal.model.vectorised`'s kernel where it can, else CasADi's compiled
+``map``, on preallocated buffers.
 """
 
 from __future__ import annotations
@@ -40,8 +42,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-#: The compiler flags (no ``-march=native``: a cached library stays valid on any machine of the architecture).
-FLAGS = ("-O3", "-shared", "-fPIC")
+#: The compiler flags (no ``-march=native``: a cached library stays valid on any machine of the architecture;
+#: no fused multiply-add, whatever ``$CC`` adds: each operation rounds as CasADi's virtual machine rounds it).
+FLAGS = ("-O3", "-ffp-contract=off", "-shared", "-fPIC")
 #: The environment switch: ``0`` (or ``false``, ``no``, ``off``) disables compilation.
 SWITCH = "INVCAL_COMPILE"
 #: The environment variable that overrides the cache folder.
@@ -95,11 +98,11 @@ def compiler():
 def function_key(function: ca.Function) -> str:
     """The cache key of ``function``: SHA-256 of its serialisation, the CasADi version, the compiler and flags."""
     cc = compiler()
-    return _key(function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform,
+    return cache_key(function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform,
                 platform.machine())
 
 
-def _key(*parts: str) -> str:
+def cache_key(*parts: str) -> str:
     """32 hex digits of the SHA-256 of ``parts`` (each ended by a NUL, so no two splits collide)."""
     h = hashlib.sha256()
     for part in parts:
@@ -146,7 +149,7 @@ def compile_function(function: ca.Function) -> ca.Function:
         generator.generate(build + os.sep)  # writes <build>/<name>.c
         return Path(build) / f"{name}.c"
 
-    compiled, failure = _cached(name, function_key(function), generate, cc[0], FLAGS, (),
+    compiled, failure = cached_library(name, function_key(function), generate, cc[0], FLAGS, (),
                                 lambda library: ca.external(name, str(library)))
     if failure is None:
         return compiled
@@ -156,7 +159,7 @@ def compile_function(function: ca.Function) -> ca.Function:
     return _fallback(function, failure)
 
 
-def _cached(name, key, generate, command, flags, libraries, load):
+def cached_library(name, key, generate, command, flags, libraries, load):
     """``(load(library), None)`` for the cached library ``<name>_<key>.so``, built first when it is missing
     or does not load (truncated, foreign, corrupt: removed); ``(None, reason)`` when building or loading the
     new one fails (``"compile failed: ..."``, ``"load failed: ..."``). Records the event in :data:`EVENTS`."""
@@ -225,7 +228,8 @@ void invcal_cos_sin(long n, const double *x, double *c, double *s) {
 _COS_SIN_FLAGS, _COS_SIN_LIBS = ("-O2", "-mavx2", "-shared", "-fPIC"), ("-lmvec", "-lm")
 
 
-def _cpu_has_avx2() -> bool:
+@lru_cache(maxsize=1)
+def cpu_has_avx2() -> bool:
     try:
         with open("/proc/cpuinfo") as info:
             return any(line.startswith("flags") and " avx2" in line for line in info)
@@ -240,16 +244,16 @@ def _cos_sin_kernel():
     import ctypes
 
     cc = compiler()
-    if cc is None or platform.machine() not in ("x86_64", "AMD64") or not _cpu_has_avx2():
+    if cc is None or platform.machine() not in ("x86_64", "AMD64") or not cpu_has_avx2():
         return None
-    key = _key(_COS_SIN_AVX2, cc[1], " ".join(_COS_SIN_FLAGS + _COS_SIN_LIBS), sys.platform)
+    key = cache_key(_COS_SIN_AVX2, cc[1], " ".join(_COS_SIN_FLAGS + _COS_SIN_LIBS), sys.platform)
 
     def generate(build):
         source = Path(build) / "cos_sin.c"
         source.write_text(_COS_SIN_AVX2)
         return source
 
-    function, failure = _cached("cos_sin", key, generate, cc[0], _COS_SIN_FLAGS, _COS_SIN_LIBS,
+    function, failure = cached_library("cos_sin", key, generate, cc[0], _COS_SIN_FLAGS, _COS_SIN_LIBS,
                                 lambda library: ctypes.CDLL(str(library)).invcal_cos_sin)
     if failure is not None:
         EVENTS.append(("cos_sin", failure, "fallback", 0.0))
@@ -316,8 +320,9 @@ class BatchedFunction:
     """A one-point function evaluated over many points, ``chunk`` points per compiled call.
 
     Where it can, the compiled call is :mod:`invcal.model.vectorised`'s kernel, four points at once in
-    AVX2 registers, bit for bit CasADi's C of one point; otherwise CasADi's ``map`` over ``chunk`` points
-    (compiled, or on CasADi's virtual machine when compilation is off or fails).
+    AVX2 registers (bit for bit CasADi's C of one point, unless ``vector_trig``); otherwise CasADi's
+    ``map`` over ``chunk`` points (compiled, or on CasADi's virtual machine when compilation is off or
+    fails).
 
     Parameters
     ----------
@@ -329,7 +334,8 @@ class BatchedFunction:
         padded buffers, its last point repeated, the padding's results dropped).
     threads : int, optional
         Threads sharing the chunks (default ``min(2, cpu count)``), each taking the next chunk when it is
-        free; each has its own CasADi buffer and work memory, and the compiled code runs without Python's lock.
+        free; the compiled code runs without Python's lock (CasADi's map: each thread has its own buffer and
+        work memory; the kernel keeps its work on the calling thread's stack).
     shared : sequence of int, optional
         Inputs that are the same for every point (parameters): given once per call, as ``(size_in(i),)``.
         (CasADi's map only.)

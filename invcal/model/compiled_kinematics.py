@@ -2,9 +2,11 @@
 
 The numpy engine (:meth:`invcal.DHRobot.fk_jacobian`) stays the reference;
 this one evaluates the same chain, written once in
-:func:`invcal.model.symbolic.geometric_jacobian`, as CasADi-generated C over
-chunks of points. With compilation off it runs on CasADi's virtual machine
-(same values, slower).
+:func:`invcal.model.symbolic.geometric_jacobian`, as compiled C over chunks of
+points: four points at once (:mod:`invcal.model.vectorised`) where the
+processor has AVX2, else CasADi's generated C of one point at a time. With
+compilation off it runs on CasADi's virtual machine (the same values to
+rounding, slower).
 """
 
 from __future__ import annotations
@@ -48,8 +50,9 @@ class CompiledKinematics:
     chunk : int
         Points per compiled call (the compiled code's size grows with it only by a loop).
     vector : bool
-        Four points at once where the processor can (:mod:`invcal.model.vectorised`, the same values bit
-        for bit); ``False``: CasADi's C of one point at a time.
+        Four points at once where the processor can (:mod:`invcal.model.vectorised`, with the sines and
+        cosines of ``libmvec`` inside the kernel: within 1e-11 mm of the other path, not bit for bit);
+        ``False``: CasADi's C of one point at a time, of the cosines and sines :func:`cos_sin` takes first.
 
     Attributes
     ----------

@@ -50,6 +50,7 @@ _BINARY = {ca.OP_ADD: "_mm256_add_pd({0}, {1})", ca.OP_SUB: "_mm256_sub_pd({0}, 
            ca.OP_FMAX: "vfmax({0}, {1})"}
 _UNARY = {ca.OP_NEG: "_mm256_xor_pd({0}, SIGN)", ca.OP_SQ: "_mm256_mul_pd({0}, {0})",
           ca.OP_TWICE: "_mm256_add_pd({0}, {0})", ca.OP_SQRT: "_mm256_sqrt_pd({0})",
+          ca.OP_INV: "_mm256_div_pd(ONE, {0})",
           ca.OP_FABS: "_mm256_andnot_pd(SIGN, {0})", ca.OP_NOT: "B(_mm256_cmp_pd({0}, ZERO, _CMP_EQ_OQ))",
           ca.OP_ASSIGN: "{0}"}
 #: Unary operations evaluated lane by lane with the C library's scalar function.
@@ -216,14 +217,14 @@ def _kernel(source: str, symbol: str, n_args: int, cc: tuple, libraries: tuple =
     loaded once per process and compiler."""
     import ctypes
 
-    key = _c._key(source, cc[1], " ".join(FLAGS + libraries), sys.platform, platform.machine())
+    key = _c.cache_key(source, cc[1], " ".join(FLAGS + libraries), sys.platform, platform.machine())
 
     def generate(build):
         path = Path(build) / f"{symbol}.c"
         path.write_text(source)
         return path
 
-    function, failure = _c._cached(symbol, key, generate, list(cc[0]), FLAGS, libraries,
+    function, failure = _c.cached_library(symbol, key, generate, list(cc[0]), FLAGS, libraries,
                                    lambda library: getattr(ctypes.CDLL(str(library)), symbol))
     if failure is not None:
         _c.EVENTS.append((symbol, failure, "fallback", 0.0))
@@ -242,7 +243,7 @@ def vector_kernel(function: ca.Function, vector_trig: bool = False):
     AVX2, for a function that is not SX or has an operation :func:`vector_source` does not write, or when
     compiling fails (recorded in :data:`~invcal.model.compiled.EVENTS`).
     """
-    if not _c.enabled() or platform.machine() not in ("x86_64", "AMD64") or not _c._cpu_has_avx2():
+    if not _c.enabled() or platform.machine() not in ("x86_64", "AMD64") or not _c.cpu_has_avx2():
         return None
     cc = _c.compiler()
     if cc is None:
