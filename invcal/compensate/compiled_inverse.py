@@ -21,7 +21,11 @@ three, timed by hand on one thread with CasADi's C of one point at a time,
 before the LU of :mod:`~invcal.compensate.static_lu` replaced its QR solve;
 ``benchmarks/run.py``'s ``invcal_compiled_batched`` row gives the points each
 pass accepted). Where the processor has AVX2 the passes run four points at once
-(:mod:`invcal.model.vectorised`, the same values bit for bit).
+(:mod:`invcal.model.vectorised`, bit for bit the expression's CasADi C) on an
+expression that takes the C library's cosines and sines at ``q0`` only and
+carries them from step to step (:func:`~invcal.compensate.realtime.newton_solve`'s
+``carry_trig``: the kernel's library calls go lane by lane, its arithmetic four
+lanes at once); CasADi's C of one point at a time takes them at every step.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ..model.compiled import BatchedFunction
+from ..model.vectorised import vector_kernel
 from .realtime import newton_solve
 from .solvers import solve_pose
 
@@ -45,7 +50,8 @@ PASSES = 2
 RETRY_CHUNK = 16
 
 
-def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse") -> ca.Function:
+def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse",
+                            carry_trig=False) -> ca.Function:
     """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), converged, more)``: the real-time path's Newton
     steps from ``q0`` (:func:`invcal.compensate.realtime.newton_solve`, the descent checked on
     :func:`~invcal.compensate.solvers.solve_pose`'s cost): ``converged`` 1 within ``tol_mm`` and ``tol_rad``
@@ -54,7 +60,8 @@ def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name
         raise ValueError(f"the compiled Newton inverse needs 6 joints, the robot has {robot.n}")
     Tv = ca.SX.sym("T", 16)
     q0 = ca.SX.sym("q0", robot.n)
-    q, converged, more = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
+    q, converged, more = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad,
+                                      carry_trig=carry_trig)
     return ca.Function(name, [Tv, q0], ca.cse([q, converged, more]), ["T", "q0"], ["q", "converged", "more"])
 
 
@@ -104,7 +111,13 @@ class CompiledInverse:
         self.robot = robot
         self.steps, self.passes = steps, passes
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
-        one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad)
+        # the four-point kernel carries the cosines and sines from step to step (its library calls go lane by
+        # lane); CasADi's scalar C takes them from the library at every step (its sincos is cheap)
+        carried = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad, carry_trig=True)
+        if vector and vector_kernel(carried) is not None:
+            one = carried
+        else:
+            one, vector = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad), False
         self._batched = BatchedFunction(one, chunk, threads, vector=vector)
         self.threads, self.engine = self._batched.threads, self._batched.engine
         # a few points: one thread (a second one's hand-over would cost about what the work does)

@@ -30,6 +30,21 @@ def link_transform_trig(ct, st, d, a, alpha):
     )
 
 
+def times_link(T, ct, st, d, a, alpha):
+    """``T Rz(θ) Tz(d) Tx(a) Rx(α)`` (4 x 4, mm) from ``ct = cos θ``, ``st = sin θ``: the product with
+    :func:`link_transform_trig`'s matrix, factored as ``(T Rz(θ)) (Tz(d) Tx(a) Rx(α))``.
+
+    ``T``'s last row must be ``(0, 0, 0, 1)`` (a rigid transform). The rotation by θ mixes two of ``T``'s
+    columns and the constant part two more and the translation, in about three quarters of the operations
+    of the 4 x 4 product (each column an SX expression, every product with a constant 0 or 1 left out).
+    """
+    cal, sal = float(np.cos(alpha)), float(np.sin(alpha))
+    x, y, z, p = T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3]
+    x, y = ct * x + st * y, ct * y - st * x  # T Rz(θ)
+    y, z, p = cal * y + sal * z, cal * z - sal * y, p + a * x + d * z  # (T Rz(θ)) Tz(d) Tx(a) Rx(α)
+    return ca.vertcat(ca.horzcat(x, y, z, p), ca.DM([[0.0, 0.0, 0.0, 1.0]]))
+
+
 def rot_y(beta):
     """Symbolic ``Ry(β)`` (4 x 4)."""
     cb, sb = ca.cos(beta), ca.sin(beta)
@@ -180,14 +195,15 @@ def chain_frames(q, robot, trig=None):
     frames = [T]
     for i in range(robot.n):
         if trig is None:
-            A = link_transform(q[i] + robot.theta_offset[i], robot.d[i], robot.a[i], robot.alpha[i])
+            theta = q[i] + robot.theta_offset[i]
+            ct, st = ca.cos(theta), ca.sin(theta)
         else:
             co, so = float(np.cos(robot.theta_offset[i])), float(np.sin(robot.theta_offset[i]))
             c, s = trig[0][i], trig[1][i]
-            A = link_transform_trig(c * co - s * so, s * co + c * so, robot.d[i], robot.a[i], robot.alpha[i])
+            ct, st = c * co - s * so, s * co + c * so
+        T = times_link(T, ct, st, robot.d[i], robot.a[i], robot.alpha[i])
         if robot.hayati[i]:
-            A = ca.mtimes(A, rot_y(robot.beta[i]))
-        T = ca.mtimes(T, A)
+            T = ca.mtimes(T, rot_y(robot.beta[i]))
         frames.append(T)
     end = ca.mtimes(T, ca.DM(robot.tool)) if robot.has_frames else T
     return frames, end
