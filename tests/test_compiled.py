@@ -129,8 +129,10 @@ def test_batched_function_threads_and_chunks_give_identical_results(rng, trig, v
     one = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=1, vector=vector)
     two = BatchedFunction(fk_jacobian_function(robot, trig=trig), chunk=100, threads=2, vector=vector)
     assert one.compiled and two.compiled
-    if not vector:
-        assert one.engine == "casadi_c"
+    if vector and compiled.cpu_has_avx2():
+        assert one.engine == two.engine == "vector"
+    elif not vector:
+        assert one.engine == two.engine == "casadi_c"
     args = (lambda x: cos_sin(x)) if trig else (lambda x: (x,))
     T1, J1 = one(*args(q))
     T2, J2 = two(*args(q))

@@ -345,9 +345,10 @@ def test_realtime_retry_is_for_newton_steps_only(calibration):
 
 def test_newton_steps_carrying_cosines_and_sines_match_the_librarys_and_a_large_step_fails(rng):
     """``newton_solve(carry_trig=True)`` (the four-point kernel's): the series of a step's joint changes is
-    within one rounding unit of the library's sine and cosine up to TRIG_STEP (measured 1.1e-16 over 200,001
-    points), the answers equal the library-trig steps' to 1e-12 rad (a few ulp of the joints carried over
-    three steps, with a margin of a thousand), and a step beyond TRIG_STEP fails the pose."""
+    within 2.3e-16 of the library's sine and cosine up to TRIG_STEP (two rounding units near 1; measured
+    1.1e-16 over these 20,001 points) and within two rounding units relative for the sine near 0, the answers
+    equal the library-trig steps' to 1e-12 rad (a few ulp of the joints, with a margin of a thousand), and a
+    step beyond TRIG_STEP fails the pose where the library-trig steps go on."""
     import casadi as ca
 
     from invcal.compensate import realtime
@@ -358,6 +359,9 @@ def test_newton_steps_carrying_cosines_and_sines_match_the_librarys_and_a_large_
     xs = np.linspace(-realtime.TRIG_STEP, realtime.TRIG_STEP, 20001)
     s, c = (np.asarray(v).ravel() for v in series.map(xs.size)(xs))
     assert np.abs(s - np.sin(xs)).max() <= 2.3e-16 and np.abs(c - np.cos(xs)).max() <= 2.3e-16
+    tiny = np.geomspace(1e-300, 1e-3, 601)
+    s_tiny = np.asarray(series.map(tiny.size)(tiny)[0]).ravel()
+    assert np.all(np.abs(s_tiny - np.sin(tiny)) <= 4.5e-16 * np.abs(np.sin(tiny)))
     robot = puma560_actual()
     Tv, q0 = ca.SX.sym("T", 16), ca.SX.sym("q0", 6)
     fns = {}
@@ -376,3 +380,29 @@ def test_newton_steps_carrying_cosines_and_sines_match_the_librarys_and_a_large_
     assert ok_far[0] == 0 and more_far[0] == 0
     _, ok_lib_far, more_lib_far = (np.asarray(v).ravel() for v in fns[False](T[:1].reshape(1, 16).T, far.T))
     assert more_lib_far[0] == 1  # the library-trig steps descend from there (not there yet): the guard refused it
+
+
+def test_newton_raphsons_step_residual_check_refuses_a_wrong_solve(calibration, monkeypatch):
+    """The real-time Newton-Raphson verifies its LU's step (``J dq - dx`` against ``cond x dx``): a solve
+    wrong by one part in a million (a hundred million times what the check allows) is refused and the pose
+    goes to the batched compensator; the right one is accepted."""
+    from invcal.compensate import realtime
+
+    nr = NewtonRaphson(puma560(), calibration.ident_paper.robot)
+    T, q0 = calibration.data.desired[:8], calibration.data.q_nominal[:8]
+    right = RealtimeCompensator(nr)
+    assert all(right(T[k], q0[k]).fast for k in range(8))
+    exact = realtime.lu_solve
+
+    def off_by_a_millionth(A, b, pivots):
+        x, ok = exact(A, b, pivots)
+        return x * (1 + 1e-6), ok
+
+    monkeypatch.setattr(realtime, "lu_solve", off_by_a_millionth)
+    monkeypatch.setenv("INVCAL_COMPILE", "0")  # the virtual machine: no library compiled for a test's expression
+    wrong = RealtimeCompensator(nr)
+    batched = nr.compensate(T, q0)
+    for k in range(8):
+        one = wrong(T[k], q0[k])
+        assert not one.fast and one.status == batched.status[k]
+        np.testing.assert_array_equal(one.q, batched.q[k])

@@ -35,7 +35,7 @@ import operator
 import casadi as ca
 import numpy as np
 
-from ..model.compiled import BatchedFunction
+from ..model.compiled import BatchedFunction, cpu_has_avx2
 from ..model.vectorised import vector_kernel
 from .realtime import newton_solve
 from .solvers import solve_pose
@@ -86,8 +86,13 @@ class CompiledInverse:
     threads : int, optional
         Threads of the first pass (:class:`~invcal.model.compiled.BatchedFunction`'s default: up to two).
     vector : bool
-        Four points at once where the processor can (:mod:`invcal.model.vectorised`, the same values bit
-        for bit); ``False``: CasADi's C of one point at a time.
+        Four points at once where the processor can (:mod:`invcal.model.vectorised`, bit for bit CasADi's C
+        of the same expression); ``False``: CasADi's C of one point at a time.
+    carry_trig : bool, optional
+        :func:`~invcal.compensate.realtime.newton_solve`'s ``carry_trig`` (default: where the four-point kernel
+        runs). Not the same expression as the other: the same steps rounded differently (a few rounding units
+        of the joints), and a step of more than 1 rad sends its point to :func:`solve_pose` from its ``q0``
+        instead of on to a second pass.
 
     Attributes
     ----------
@@ -95,6 +100,8 @@ class CompiledInverse:
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
     engine : str
         The first pass's :attr:`invcal.model.compiled.BatchedFunction.engine`.
+    carry_trig : bool
+        Whether the passes carry the cosines and sines from step to step.
     accepted_by_pass : list of int
         Points of the last :meth:`solve` accepted by each pass (the rest went to :func:`solve_pose`).
 
@@ -104,7 +111,7 @@ class CompiledInverse:
     """
 
     def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES, threads=None,
-                 vector=True):
+                 vector=True, carry_trig=None):
         steps, passes = operator.index(steps), operator.index(passes)  # integers only
         if passes < 1 or steps < 1:
             raise ValueError(f"need at least one step and one pass, got steps={steps}, passes={passes}")
@@ -113,11 +120,11 @@ class CompiledInverse:
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
         # the four-point kernel carries the cosines and sines from step to step (its library calls go lane by
         # lane); CasADi's scalar C takes them from the library at every step (its sincos is cheap)
-        carried = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad, carry_trig=True)
-        if vector and vector_kernel(carried) is not None:
-            one = carried
-        else:
-            one, vector = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad), False
+        carry = vector and cpu_has_avx2() if carry_trig is None else bool(carry_trig)
+        one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad, carry_trig=carry)
+        if carry and carry_trig is None and vector_kernel(one) is None:  # no kernel after all: the scalar form
+            one, carry = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad), False
+        self.carry_trig = carry
         self._batched = BatchedFunction(one, chunk, threads, vector=vector)
         self.threads, self.engine = self._batched.threads, self._batched.engine
         # a few points: one thread (a second one's hand-over would cost about what the work does)

@@ -29,7 +29,8 @@ What the expression computes, per compensator:
   tests check, on paths from the nominal joints and from starts perturbed by normal draws of
   0.05 and 0.3 rad standard deviation per joint;
 * Newton-Raphson: its iterations, with the 1-norm condition number check (six joints: one inverse
-  of ``J`` by the same LU serves the step and the condition number);
+  of ``J`` by the same LU serves the step and the condition number, and each step's residual
+  ``J dq - dx`` is checked, :data:`STEP_RESIDUAL`);
 * Hopfield: the stable state of each iteration by a Cholesky factorisation
   of ``J^T Q J + Λ`` with the pivot check of
   :func:`~invcal.compensate.hopfield.hopfield_stable_state`;
@@ -168,11 +169,13 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
         Diagonal of the cost ``Σ w e²`` whose descent is checked (default :data:`~invcal.compensate.solvers.WEIGHTS`,
         the reference solver's).
     carry_trig : bool
-        Six joints of a D-H robot: take the C library's cosines and sines at ``q0`` only, and carry them from
-        step to step by angle addition with a series of each step's joint changes (:func:`_sin_cos_small`; a
-        step changing a joint by more than :data:`TRIG_STEP` fails). Fewer operations where the library's
-        cost most (:class:`~invcal.compensate.compiled_inverse.CompiledInverse`'s four-point kernel, whose
-        library calls go lane by lane); slower in CasADi's scalar C, where ``sincos`` is cheap (measured).
+        Six joints of a D-H robot: take the C library's cosines and sines at ``q0``, carry them from step to
+        step by angle addition with a series of each step's joint changes (:func:`_sin_cos_small`; a step
+        changing a joint by more than :data:`TRIG_STEP` fails the pose: ``converged`` and ``more`` 0), and
+        take the library's again at the last iterate, whose error decides ``converged``. Fewer library calls
+        where they cost most (:class:`~invcal.compensate.compiled_inverse.CompiledInverse`'s four-point
+        kernel, whose library calls go lane by lane; ``benchmarks/run.py``'s inverse rows time both); the
+        real-time path keeps the library's at every step.
 
     Returns
     -------
@@ -221,7 +224,9 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
             q, c, s, e_start, ok_step = step(q, c, s, z)
             errors.append(e_start)
             solved = solved * ok_step
-        errors.append(ca.Function("pose_error", [cs, ss, zs], [e])(c, s, z))
+        # the verdict on the returned q itself: its error from the library's cosines and sines (the carried
+        # ones drift from them by a few rounding units a step)
+        errors.append(ca.Function("pose_error", [cs, ss, zs], [e])(ca.cos(q), ca.sin(q), z))
     else:
         if n == 6:
             # ∂e/∂q = -[J_p; L(e_r)⁻¹ J_ω], the rotation vector's Jacobian L → I as e → 0: Newton on -J (the
@@ -267,10 +272,10 @@ def _sin_cos_small(x):
     x2 = x * x
     sin_poly = 1.0
     for k in (19, 17, 15, 13, 11, 9, 7, 5, 3):  # x (1 - x²/(2·3) (1 - x²/(4·5) (...)))
-        sin_poly = 1.0 - x2 * sin_poly / (k * (k - 1))
+        sin_poly = 1.0 - x2 * sin_poly * (1.0 / (k * (k - 1)))  # by the reciprocal: no division per term
     cos_poly = 1.0
     for k in (18, 16, 14, 12, 10, 8, 6, 4, 2):
-        cos_poly = 1.0 - x2 * cos_poly / (k * (k - 1))
+        cos_poly = 1.0 - x2 * cos_poly * (1.0 / (k * (k - 1)))
     return x * sin_poly, cos_poly
 
 
@@ -313,9 +318,10 @@ def _within(dq, limits):
     return ca.logic_all(ca.fabs(dq) <= ca.DM(limits))
 
 
-#: Newton-Raphson's step ``dq`` (six joints) is used only if ``max |D (J dq - dx)| <= STEP_RESIDUAL max |D dx|``
-#: (``D`` the balance of mm and rad): the fixed-order LU's answer verified, not assumed.
-STEP_RESIDUAL = 1e-9
+#: Newton-Raphson's step ``dq`` (six joints) is used only if ``max |D (J dq - dx)|`` is at most ``STEP_RESIDUAL``
+#: times ``cond_1(D J W^-1) max |D dx|`` (``D`` the balance of mm and rad): the fixed-order LU's answer verified,
+#: not assumed. A backward-stable solve leaves a few ε times that (ε = 2.2e-16); 1e-13 is a few hundred.
+STEP_RESIDUAL = 1e-13
 
 
 def _newton_raphson(comp: NewtonRaphson, T, q0):
@@ -331,14 +337,15 @@ def _newton_raphson(comp: NewtonRaphson, T, q0):
         if n == 6:
             # one inverse (static_lu; a failed pivot fails the pose) for the step and the condition number of
             # Js = D J W^-1, whose inverse is W J^-1 D^-1; the step's residual D (J dq - dx) checked against
-            # D dx (a backward-stable solve leaves about cond x 1e-16 of it, cond <= cond_limit)
+            # cond x D dx (STEP_RESIDUAL)
             J_inv, pivots = lu_solve(J, ca.DM.eye(n), order)
             Js = ca.diag(scale) @ J @ ca.diag(ca.DM(1.0 / w))
             Js_inv = ca.diag(ca.DM(w)) @ J_inv @ ca.diag(1.0 / scale)
             step = J_inv @ dx
             residual = ca.mmax(ca.fabs(scale * (J @ step - dx)))
-            ok = ok * pivots * (_cond1(Js, Js_inv) <= comp.cond_limit) * (
-                residual <= STEP_RESIDUAL * ca.mmax(ca.fabs(scale * dx)))
+            cond = _cond1(Js, Js_inv)
+            ok = ok * pivots * (cond <= comp.cond_limit) * (
+                residual <= STEP_RESIDUAL * cond * ca.mmax(ca.fabs(scale * dx)))
             q = q + step
             continue
         # the batched step W^-1 A^+ D dx, A = D J W^-1: least-norm (n > 6) or least-squares (n < 6)

@@ -14,21 +14,24 @@ of its column among the rows left, has the largest 10 % quantile over the
 samples. :func:`lu_solve` eliminates in that order and returns, beside the
 solution, whether every pivot passed two checks at the values at hand:
 
-* at least :data:`THRESHOLD` times the largest weighed entry of its column
-  among the rows left (threshold pivoting on the weighed rows: every
-  multiplier at most ``1 / THRESHOLD``, which bounds the elimination's growth);
+* larger than :data:`THRESHOLD` times the largest weighed entry of its column
+  among the rows left (every multiplier of the weighed rows below
+  ``1 / THRESHOLD``);
 * the last pivot, its column's only entry left, larger than :data:`SINGULAR`
-  times the largest entry of its own row of ``A`` (a near-singular ``A`` shows
-  there: the threshold bounds the pivots before it).
+  times the largest entry of its own row of ``A``.
 
-The threshold is loose (1e-6) because the answers are verified afterwards:
-where a check fails, the caller treats the step as failed (the real-time path
-and the compiled inverse hand the pose to the batched engine, which pivots
-as it goes); the optimisation-type paths accept an answer only on the pose
-error it reaches, and Newton-Raphson's also checks each step's residual
-``J dq - dx``, so an order that does not suit a pose costs time, not accuracy.
-A threshold of 1e-3 failed about 0.1 % of random Puma poses (5,000 within its
-joint limits) and 1 % of the calibration area's (400 points); 1e-6 none of them.
+These only throw out garbage (a zero or vanishing pivot, inf or NaN): with a
+threshold this loose the growth of the elimination is not bounded in any
+useful sense, and a near-singular ``A`` whose cancellation falls on an
+earlier pivot passes them. The accuracy of what the callers use rests on
+their own checks afterwards: the optimisation-type paths accept an answer
+only on the pose error it reaches (and the condition of the descent),
+Newton-Raphson's checks each step's residual ``J dq - dx`` and its
+condition number. Where any check fails, the real-time path and the compiled
+inverse hand the pose to the batched engine, which pivots as it goes, so an
+order that does not suit a pose costs time, not accuracy. The threshold is
+loose so that it costs no poses the later checks would accept: at 1e-6 every
+pose of the calibration area passes (``tests/test_static_lu.py``).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-#: A pivot below this fraction of the largest weighed entry of its column (rows left) fails the solve (see the
+#: A pivot at most this fraction of the largest weighed entry of its column (rows left) fails the solve (see the
 #: module's notes for why it is loose).
 THRESHOLD = 1e-6
 #: A last pivot at most this fraction of the largest entry of its row of ``A`` fails the solve (near-singular).
@@ -52,7 +55,7 @@ PRISMATIC_SPAN_MM = 500.0
 class StaticPivots(NamedTuple):
     """A robot's elimination plan: ``order`` six ``(row, column)`` pairs, ``row_weights`` (6,) powers of two."""
 
-    order: list
+    order: tuple
     row_weights: tuple
 
 
@@ -88,7 +91,11 @@ def pivot_order(robot, samples=SAMPLES, seed=SEED) -> StaticPivots:
     _, J = robot.fk_jacobian(_samples(robot, samples, seed))
     J = np.array(J, dtype=float)
     typical = np.median(np.abs(J).max(axis=2), axis=0)  # (6,) each row's typical largest entry
-    weights = np.where(typical > 0, 2.0 ** -np.round(np.log2(np.where(typical > 0, typical, 1.0))), 1.0)
+    if np.any(typical == 0):
+        raise ValueError(f"{getattr(robot, 'name', 'the robot')}: Jacobian rows {np.flatnonzero(typical == 0).tolist()} "
+                         f"are zero at most of {samples} joint samples within its limits: a robot that cannot "
+                         "move its end in every direction has no square inverse")
+    weights = 2.0 ** -np.round(np.log2(typical))
     J = J * weights[:, None]
     rows, cols, order = list(range(6)), list(range(6)), []
     for _ in range(6):
@@ -109,10 +116,10 @@ def pivot_order(robot, samples=SAMPLES, seed=SEED) -> StaticPivots:
         J[:, others, :] -= factor[:, :, None] * J[:, r, None, :]
         rows.remove(r)
         cols.remove(c)
-    return StaticPivots(order, tuple(float(w) for w in weights))
+    return StaticPivots(tuple(order), tuple(float(w) for w in weights))
 
 
-def lu_solve(A, b, pivots: StaticPivots, threshold=THRESHOLD, singular=SINGULAR):
+def lu_solve(A, b, pivots: StaticPivots, threshold=None, singular=None):
     """``(x, ok)``: the solution of ``A x = b`` by elimination in ``pivots.order`` (SX), and 1 where every pivot passed.
 
     Parameters
@@ -122,8 +129,8 @@ def lu_solve(A, b, pivots: StaticPivots, threshold=THRESHOLD, singular=SINGULAR)
         One right-hand side per column (the identity: the inverse).
     pivots : StaticPivots
         :func:`pivot_order`'s plan: the ``k``-th pivot is ``A[r, c]`` after ``k`` eliminations.
-    threshold, singular : float
-        The checks of the module's notes.
+    threshold, singular : float, optional
+        The checks of the module's notes (default :data:`THRESHOLD`, :data:`SINGULAR`).
 
     Returns
     -------
@@ -132,6 +139,8 @@ def lu_solve(A, b, pivots: StaticPivots, threshold=THRESHOLD, singular=SINGULAR)
         1 where every pivot passed, else 0 (``x`` is then not to be used; it may hold inf or NaN).
     """
     order, weights = pivots.order, pivots.row_weights
+    threshold = THRESHOLD if threshold is None else threshold
+    singular = SINGULAR if singular is None else singular
     n = A.shape[0]
     if sorted(r for r, _ in order) != list(range(n)) or sorted(c for _, c in order) != list(range(n)) \
             or len(weights) != n:
@@ -145,7 +154,7 @@ def lu_solve(A, b, pivots: StaticPivots, threshold=THRESHOLD, singular=SINGULAR)
         left = [i for i in range(n) if i not in done]
         if k < n - 1:
             column = ca.mmax(ca.vertcat(*[weights[i] * ca.fabs(M[i][c]) for i in left]))
-            ok = ok * (weights[r] * ca.fabs(pivot) >= threshold * column)
+            ok = ok * (weights[r] * ca.fabs(pivot) > threshold * column)  # a zero column fails too
         else:  # the last is its column's only entry left: checked against its row of A instead
             row = ca.mmax(ca.fabs(ca.vertcat(*[A[r, j] for j in range(n)])))
             ok = ok * (ca.fabs(pivot) > singular * row)
