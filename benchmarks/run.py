@@ -353,16 +353,14 @@ def task_inverse(ctx):
 
     inverse = CompiledInverse(robot)
     one_thread = CompiledInverse(robot, threads=1)  # the same library, on the calling thread alone
-    scalar = CompiledInverse(robot, vector=False)  # CasADi's C of one point at a time (library trig)
-    library_trig = CompiledInverse(robot, carry_trig=False)  # the kernel with the library's trig at every step
+    scalar = CompiledInverse(robot, vector=False)  # CasADi's C of one point at a time, the same values
     q_c, conv_c, fast_c = inverse.solve(T, q0)
     by_pass = list(inverse.accepted_by_pass)  # of these points (later calls overwrite it)
     one_thread.solve(T, q0)
     q_s, conv_s, fast_s = scalar.solve(T, q0)
-    q_l, conv_l, fast_l = library_trig.solve(T, q0)
-    compiled_us, one_us, scalar_us, library_us = interleaved_us(
-        [lambda: inverse.solve(T, q0), lambda: one_thread.solve(T, q0), lambda: scalar.solve(T, q0),
-         lambda: library_trig.solve(T, q0)], max(repeats, 31), Nb)
+    compiled_us, one_us, scalar_us = interleaved_us(
+        [lambda: inverse.solve(T, q0), lambda: one_thread.solve(T, q0), lambda: scalar.solve(T, q0)],
+        max(repeats, 31), Nb)
     T_more, q0_more = ctx.area_poses(Nb + Nb // 10, seed=2)  # a partial last chunk
     more_us = median_us(lambda: inverse.solve(T_more, q0_more), max(repeats, 31), len(T_more))
     how = {"vector": "compiled C, 4 points at once (AVX2)", "casadi_c": "CasADi C, one point at a time",
@@ -370,20 +368,12 @@ def task_inverse(ctx):
     rows.append(row("inverse", "invcal_compiled_batched", Nb, compiled_us, position_residual(T, robot.fk(q_c)),
                     target="<= 2 us/point to 1e-9 mm", target_met=bool(compiled_us <= 2.0 and conv_c.all()
                                                                        and inverse.compiled),
-                    note=f"{how[inverse.engine]}, "
-                         f"{'cos/sin carried from step to step' if inverse.carry_trig else 'library cos/sin'}, "
-                         f"{inverse.steps} Newton "
+                    note=f"{how[inverse.engine]}, {inverse.steps} Newton "
                          f"steps a pass, {inverse.passes} passes at most; wall time on "
                          f"{inverse.threads} threads (one thread {one_us:.2f} us/point; "
                          f"{len(T_more)} points, a partial last chunk: {more_us:.2f}); points accepted by each pass "
                          f"{by_pass}; fast path {fast_c.mean():.3f}, converged {conv_c.mean():.3f}; "
                          f"largest |q - batched LM| {np.abs(q_c - sol.q).max():.1e} rad"))
-    rows.append(row("inverse", "invcal_compiled_batched_library_trig", Nb, library_us,
-                    position_residual(T, robot.fk(q_l)),
-                    note=f"{how[library_trig.engine]} with the library's cos/sin at every step (carry_trig=False), "
-                         f"{library_trig.threads} threads, timed in turn with invcal_compiled_batched; largest "
-                         f"|q - invcal_compiled_batched| {np.abs(q_l - q_c).max():.1e} rad, fast path "
-                         f"{fast_l.mean():.3f}"))
     rows.append(row("inverse", "invcal_compiled_batched_casadi", Nb, scalar_us, position_residual(T, robot.fk(q_s)),
                     note=f"{how[scalar.engine]} (vector=False), {scalar.threads} threads, timed in turn with "
                          f"invcal_compiled_batched; largest |q - invcal_compiled_batched| "

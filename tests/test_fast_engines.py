@@ -343,45 +343,6 @@ def test_realtime_retry_is_for_newton_steps_only(calibration):
         RealtimeCompensator(calibration.compensators["kinematic_calibration"], retry_steps=2.5)
 
 
-def test_newton_steps_carrying_cosines_and_sines_match_the_librarys_and_a_large_step_fails(rng):
-    """``newton_solve(carry_trig=True)`` (the four-point kernel's): the series of a step's joint changes is
-    within 2.3e-16 of the library's sine and cosine up to TRIG_STEP (two rounding units near 1; measured
-    1.1e-16 over these 20,001 points) and within two rounding units relative for the sine near 0, the answers
-    equal the library-trig steps' to 1e-12 rad (a few ulp of the joints, with a margin of a thousand), and a
-    step beyond TRIG_STEP fails the pose where the library-trig steps go on."""
-    import casadi as ca
-
-    from invcal.compensate import realtime
-    from invcal.model.puma560 import puma560_actual
-
-    x = ca.SX.sym("x")
-    series = ca.Function("series", [x], list(realtime._sin_cos_small(x)))
-    xs = np.linspace(-realtime.TRIG_STEP, realtime.TRIG_STEP, 20001)
-    s, c = (np.asarray(v).ravel() for v in series.map(xs.size)(xs))
-    assert np.abs(s - np.sin(xs)).max() <= 2.3e-16 and np.abs(c - np.cos(xs)).max() <= 2.3e-16
-    tiny = np.geomspace(1e-300, 1e-3, 601)
-    s_tiny = np.asarray(series.map(tiny.size)(tiny)[0]).ravel()
-    assert np.all(np.abs(s_tiny - np.sin(tiny)) <= 4.5e-16 * np.abs(np.sin(tiny)))
-    robot = puma560_actual()
-    Tv, q0 = ca.SX.sym("T", 16), ca.SX.sym("q0", 6)
-    fns = {}
-    for carry in (False, True):
-        q, ok, more = realtime.newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, 3, 1e-9, 1e-12, carry_trig=carry)
-        fns[carry] = ca.Function("n", [Tv, q0], [q, ok, more]).map(1)
-    T, start = area_targets(robot, 200, rng)
-    (q_lib, ok_lib, _), (q_car, ok_car, _) = ([np.asarray(v).T for v in fns[c](T.reshape(-1, 16).T, start.T)]
-                                              for c in (False, True))
-    assert ok_lib.all() and ok_car.all()
-    np.testing.assert_allclose(q_car, q_lib, rtol=0, atol=1e-12)
-    # a start 1.2 rad off in the fourth joint: the first step changes it by more than TRIG_STEP
-    far = start[:1].copy()
-    far[0, 3] += 1.2
-    q_far, ok_far, more_far = (np.asarray(v).ravel() for v in fns[True](T[:1].reshape(1, 16).T, far.T))
-    assert ok_far[0] == 0 and more_far[0] == 0
-    _, ok_lib_far, more_lib_far = (np.asarray(v).ravel() for v in fns[False](T[:1].reshape(1, 16).T, far.T))
-    assert more_lib_far[0] == 1  # the library-trig steps descend from there (not there yet): the guard refused it
-
-
 def test_newton_raphsons_step_residual_check_refuses_a_wrong_solve(calibration, monkeypatch):
     """The real-time Newton-Raphson verifies its LU's step (``J dq - dx`` against ``cond x dx``): a solve
     wrong by one part in a million (a hundred million times what the check allows) is refused and the pose

@@ -158,12 +158,11 @@ def test_sine_and_cosine_of_one_value_share_a_sincos_call_only_while_it_is_uncha
 
 
 @needs_kernel
-@pytest.mark.parametrize("carry_trig", [False, True], ids=["library-trig", "carried-trig"])
-def test_the_newton_inverse_kernel_equals_casadi_compiled_map_and_the_virtual_machine(rng, carry_trig):
+def test_the_newton_inverse_kernel_equals_casadi_compiled_map_and_the_virtual_machine(rng):
     robot = puma560_actual()
     T, q0 = area_targets(robot, 203, rng)
     q0 = q0 + rng.normal(0, 0.05, q0.shape)  # some points need more than the compiled steps
-    f = newton_inverse_function(robot, carry_trig=carry_trig)
+    f = newton_inverse_function(robot)
     T16 = T.reshape(len(T), 16)
     vector = BatchedFunction(f, 64)
     casadi_c = BatchedFunction(f, 64, vector=False)
@@ -193,13 +192,8 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
     T, q0 = area_targets(robot, 300, rng)
     inv, inv_c = CompiledInverse(robot), CompiledInverse(robot, vector=False)
     assert inv.engine == "vector" and inv_c.engine == "casadi_c"
-    # the kernel's expression carries its cosines and sines from step to step (newton_solve's carry_trig),
-    # CasADi's C takes them from the library at each step: the same Newton steps rounded differently, a few
-    # ulp of the joints at convergence (1e-12 rad: a thousand times that, a millionth of the 1e-6 rad that
-    # tells two solutions of a pose apart)
-    (q, converged, fast), (q_c, converged_c, fast_c) = inv.solve(T, q0), inv_c.solve(T, q0)
-    assert fast.all() and fast_c.all() and converged.all() and converged_c.all()
-    np.testing.assert_allclose(q, q_c, rtol=0, atol=1e-12)
+    for a, b in zip(inv.solve(T, q0), inv_c.solve(T, q0)):
+        assert_same_bits(a, b)
 
 
 @needs_kernel

@@ -21,11 +21,7 @@ three, timed by hand on one thread with CasADi's C of one point at a time,
 before the LU of :mod:`~invcal.compensate.static_lu` replaced its QR solve;
 ``benchmarks/run.py``'s ``invcal_compiled_batched`` row gives the points each
 pass accepted). Where the processor has AVX2 the passes run four points at once
-(:mod:`invcal.model.vectorised`, bit for bit the expression's CasADi C) on an
-expression that takes the C library's cosines and sines at ``q0`` only and
-carries them from step to step (:func:`~invcal.compensate.realtime.newton_solve`'s
-``carry_trig``: the kernel's library calls go lane by lane, its arithmetic four
-lanes at once); CasADi's C of one point at a time takes them at every step.
+(:mod:`invcal.model.vectorised`, bit for bit CasADi's C of one point at a time).
 """
 
 from __future__ import annotations
@@ -35,8 +31,7 @@ import operator
 import casadi as ca
 import numpy as np
 
-from ..model.compiled import BatchedFunction, cpu_has_avx2
-from ..model.vectorised import vector_kernel
+from ..model.compiled import BatchedFunction
 from .realtime import newton_solve
 from .solvers import solve_pose
 
@@ -50,8 +45,7 @@ PASSES = 2
 RETRY_CHUNK = 16
 
 
-def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse",
-                            carry_trig=False) -> ca.Function:
+def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name="newton_inverse") -> ca.Function:
     """One point: ``(T (16,) row-major, q0 (n,))`` to ``(q (n,), converged, more)``: the real-time path's Newton
     steps from ``q0`` (:func:`invcal.compensate.realtime.newton_solve`, the descent checked on
     :func:`~invcal.compensate.solvers.solve_pose`'s cost): ``converged`` 1 within ``tol_mm`` and ``tol_rad``
@@ -60,8 +54,7 @@ def newton_inverse_function(robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, name
         raise ValueError(f"the compiled Newton inverse needs 6 joints, the robot has {robot.n}")
     Tv = ca.SX.sym("T", 16)
     q0 = ca.SX.sym("q0", robot.n)
-    q, converged, more = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad,
-                                      carry_trig=carry_trig)
+    q, converged, more = newton_solve(robot, ca.reshape(Tv, 4, 4).T, q0, int(steps), tol_mm, tol_rad)
     return ca.Function(name, [Tv, q0], ca.cse([q, converged, more]), ["T", "q0"], ["q", "converged", "more"])
 
 
@@ -88,11 +81,6 @@ class CompiledInverse:
     vector : bool
         Four points at once where the processor can (:mod:`invcal.model.vectorised`, bit for bit CasADi's C
         of the same expression); ``False``: CasADi's C of one point at a time.
-    carry_trig : bool, optional
-        :func:`~invcal.compensate.realtime.newton_solve`'s ``carry_trig`` (default: where the four-point kernel
-        runs). Not the same expression as the other: the same steps rounded differently (a few rounding units
-        of the joints), and a step of more than 1 rad sends its point to :func:`solve_pose` from its ``q0``
-        instead of on to a second pass.
 
     Attributes
     ----------
@@ -100,8 +88,6 @@ class CompiledInverse:
         Whether compiled C is in use (``False``: CasADi's virtual machine, same values).
     engine : str
         The first pass's :attr:`invcal.model.compiled.BatchedFunction.engine`.
-    carry_trig : bool
-        Whether the passes carry the cosines and sines from step to step.
     accepted_by_pass : list of int
         Points of the last :meth:`solve` accepted by each pass (the rest went to :func:`solve_pose`).
 
@@ -111,20 +97,14 @@ class CompiledInverse:
     """
 
     def __init__(self, robot, steps=STEPS, tol_mm=1e-9, tol_rad=1e-12, chunk=250, passes=PASSES, threads=None,
-                 vector=True, carry_trig=None):
+                 vector=True):
         steps, passes = operator.index(steps), operator.index(passes)  # integers only
         if passes < 1 or steps < 1:
             raise ValueError(f"need at least one step and one pass, got steps={steps}, passes={passes}")
         self.robot = robot
         self.steps, self.passes = steps, passes
         self.tol_mm, self.tol_rad = float(tol_mm), float(tol_rad)
-        # the four-point kernel carries the cosines and sines from step to step (its library calls go lane by
-        # lane); CasADi's scalar C takes them from the library at every step (its sincos is cheap)
-        carry = vector and cpu_has_avx2() if carry_trig is None else bool(carry_trig)
-        one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad, carry_trig=carry)
-        if carry and carry_trig is None and vector_kernel(one) is None:  # no kernel after all: the scalar form
-            one, carry = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad), False
-        self.carry_trig = carry
+        one = newton_inverse_function(robot, self.steps, self.tol_mm, self.tol_rad)
         self._batched = BatchedFunction(one, chunk, threads, vector=vector)
         self.threads, self.engine = self._batched.threads, self._batched.engine
         # a few points: one thread (a second one's hand-over would cost about what the work does)

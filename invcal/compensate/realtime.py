@@ -158,7 +158,7 @@ def _least_norm(A, b, metric=None):
     return inv * (AN.T @ ca.solve(AN @ AN.T, b))
 
 
-def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None, carry_trig=False):
+def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None):
     """``steps`` Newton steps on ``pose_error(z, robot.fk(q)) = 0`` from ``q0``, as SX expressions.
 
     More than six joints: the least-norm steps in the joint metric ``metric`` (the diagonal of ``N``).
@@ -168,14 +168,6 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
     weights : array_like, shape (6,), optional
         Diagonal of the cost ``Σ w e²`` whose descent is checked (default :data:`~invcal.compensate.solvers.WEIGHTS`,
         the reference solver's).
-    carry_trig : bool
-        Six joints of a D-H robot: take the C library's cosines and sines at ``q0``, carry them from step to
-        step by angle addition with a series of each step's joint changes (:func:`_sin_cos_small`; a step
-        changing a joint by more than :data:`TRIG_STEP` fails the pose: ``converged`` and ``more`` 0), and
-        take the library's again at the last iterate, whose error decides ``converged``. Fewer library calls
-        where they cost most (:class:`~invcal.compensate.compiled_inverse.CompiledInverse`'s four-point
-        kernel, whose library calls go lane by lane; ``benchmarks/run.py``'s inverse rows time both); the
-        real-time path keeps the library's at every step.
 
     Returns
     -------
@@ -207,76 +199,29 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
         return ca.dot(w, err * err)
 
     errors, solved = [], 1
-    if n == 6 and carry_trig and _can_carry_trig(robot):
-        # the links' cosines and sines carried from step to step by angle addition (the C library's only at
-        # the start): a step's own are a short series of its joint changes, valid while each is within
-        # TRIG_STEP (else the step fails)
-        cs, ss = ca.SX.sym("c", n), ca.SX.sym("s", n)
-        J, end = symbolic.geometric_jacobian(None, robot, (cs, ss))
+    if n == 6:
+        # ∂e/∂q = -[J_p; L(e_r)⁻¹ J_ω], the rotation vector's Jacobian L → I as e → 0: Newton on -J (the
+        # geometric Jacobian) converges quadratically too, at a fraction of the expression's size; an LU
+        # in a pivot order fixed for the robot, a step whose pivots fail failing the pose (static_lu)
+        J, end = _geometric_jacobian(qs, robot)
         e = symbolic.pose_error(zs, end)
         x, pivots = lu_solve(J, e, pivot_order(robot))
-        sd, cd = _sin_cos_small(x)
-        small = ca.mmax(ca.fabs(x)) <= TRIG_STEP
-        step = ca.Function("newton_step", [qs, cs, ss, zs],
-                           [qs + x, cs * cd - ss * sd, ss * cd + cs * sd, e, pivots * small])
-        q, c, s = q0, ca.cos(q0), ca.sin(q0)
-        for _ in range(steps):
-            q, c, s, e_start, ok_step = step(q, c, s, z)
-            errors.append(e_start)
-            solved = solved * ok_step
-        # the verdict on the returned q itself: its error from the library's cosines and sines (the carried
-        # ones drift from them by a few rounding units a step)
-        errors.append(ca.Function("pose_error", [cs, ss, zs], [e])(ca.cos(q), ca.sin(q), z))
+        dq = -x
     else:
-        if n == 6:
-            # ∂e/∂q = -[J_p; L(e_r)⁻¹ J_ω], the rotation vector's Jacobian L → I as e → 0: Newton on -J (the
-            # geometric Jacobian) converges quadratically too, at a fraction of the expression's size; an LU
-            # in a pivot order fixed for the robot, a step whose pivots fail failing the pose (static_lu)
-            J, end = _geometric_jacobian(qs, robot)
-            e = symbolic.pose_error(zs, end)
-            x, pivots = lu_solve(J, e, pivot_order(robot))
-            dq = -x
-        else:
-            e = symbolic.pose_error(zs, _end_frame(qs, robot))
-            dq, pivots = _least_norm(ca.jacobian(e, qs), e, metric), ca.SX(1)
-        step = ca.Function("newton_step", [qs, zs], [qs - dq, e, pivots])
-        q = q0
-        for _ in range(steps):
-            q, e_start, pivots = step(q, z)
-            errors.append(e_start)
-            solved = solved * pivots
-        errors.append(ca.Function("pose_error", [qs, zs], [e])(q, z))
+        e = symbolic.pose_error(zs, _end_frame(qs, robot))
+        dq, pivots = _least_norm(ca.jacobian(e, qs), e, metric), ca.SX(1)
+    step = ca.Function("newton_step", [qs, zs], [qs - dq, e, pivots])
+    q = q0
+    for _ in range(steps):
+        q, e_start, pivots = step(q, z)
+        errors.append(e_start)
+        solved = solved * pivots
+    errors.append(ca.Function("pose_error", [qs, zs], [e])(q, z))
     descended = solved
     for before, after in zip(errors[:-1], errors[1:]):
         descended = descended * ca.logic_or(cost(after) <= cost(before), within(after))
     done = within(errors[-1])
     return q, descended * done, descended * (1 - done)
-
-
-#: A Newton step carrying the links' cosines and sines (:func:`newton_solve`) must change every joint by at most
-#: this (rad): :func:`_sin_cos_small`'s series is within 1e-18 of the sine and cosine there, below their rounding.
-TRIG_STEP = 1.0
-
-
-def _can_carry_trig(robot) -> bool:
-    """Whether :func:`newton_solve` can carry the links' cosines and sines (a D-H robot: its chain takes them)."""
-    return not hasattr(robot, "placements")
-
-
-def _sin_cos_small(x):
-    """``(sin x, cos x)`` by their Taylor series to ``x^19`` and ``x^18``, for ``|x| <= TRIG_STEP``.
-
-    The first terms left out, ``x^21 / 21!`` and ``x^20 / 20!``, are below 2.0e-20 and 4.2e-19 there: under
-    a hundredth of the rounding unit of the values where they are largest (sin 1 ≈ 0.84, cos 1 ≈ 0.54).
-    """
-    x2 = x * x
-    sin_poly = 1.0
-    for k in (19, 17, 15, 13, 11, 9, 7, 5, 3):  # x (1 - x²/(2·3) (1 - x²/(4·5) (...)))
-        sin_poly = 1.0 - x2 * sin_poly * (1.0 / (k * (k - 1)))  # by the reciprocal: no division per term
-    cos_poly = 1.0
-    for k in (18, 16, 14, 12, 10, 8, 6, 4, 2):
-        cos_poly = 1.0 - x2 * cos_poly * (1.0 / (k * (k - 1)))
-    return x * sin_poly, cos_poly
 
 
 def _measurement_target(robot, T_desired, q0, T_measured):
