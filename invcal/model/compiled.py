@@ -230,6 +230,9 @@ _COS_SIN_FLAGS, _COS_SIN_LIBS = ("-O2", "-mavx2", "-shared", "-fPIC"), ("-lmvec"
 
 @lru_cache(maxsize=1)
 def cpu_has_avx2() -> bool:
+    """Whether this is an x86-64 processor with AVX2 (read once per process)."""
+    if platform.machine() not in ("x86_64", "AMD64"):
+        return False
     try:
         with open("/proc/cpuinfo") as info:
             return any(line.startswith("flags") and " avx2" in line for line in info)
@@ -244,7 +247,7 @@ def _cos_sin_kernel():
     import ctypes
 
     cc = compiler()
-    if cc is None or platform.machine() not in ("x86_64", "AMD64") or not cpu_has_avx2():
+    if cc is None or not cpu_has_avx2():
         return None
     key = cache_key(_COS_SIN_AVX2, cc[1], " ".join(_COS_SIN_FLAGS + _COS_SIN_LIBS), sys.platform)
 

@@ -243,7 +243,7 @@ def vector_kernel(function: ca.Function, vector_trig: bool = False):
     AVX2, for a function that is not SX or has an operation :func:`vector_source` does not write, or when
     compiling fails (recorded in :data:`~invcal.model.compiled.EVENTS`).
     """
-    if not _c.enabled() or platform.machine() not in ("x86_64", "AMD64") or not _c.cpu_has_avx2():
+    if not _c.enabled() or not _c.cpu_has_avx2():
         return None
     cc = _c.compiler()
     if cc is None:
