@@ -109,3 +109,19 @@ def area_targets(robot, count, seed):
     q0, valid = area.commanded_joints(T)
     assert valid.sum() >= count
     return T[valid][:count], q0[valid][:count]
+
+
+@pytest.fixture(scope="module")
+def module_compile_cache(tmp_path_factory):
+    """One compile cache per test module, so each engine compiles once per run (not per test)."""
+    return tmp_path_factory.mktemp("casadi-cache")
+
+
+@pytest.fixture
+def compile_on_in_module_cache(monkeypatch, module_compile_cache):
+    """The module's temporary compile cache, compilation on (whatever the caller's environment): a module
+    that tests the compiled engines themselves uses it for every test (``pytestmark``)."""
+    from invcal.model import compiled
+
+    monkeypatch.setenv(compiled.CACHE, str(module_compile_cache))
+    monkeypatch.delenv(compiled.SWITCH, raising=False)

@@ -49,17 +49,8 @@ TOL_MM, TOL_ROT = 1e-9, 1e-12
 needs_compiler = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler ($CC or cc)")
 
 
-@pytest.fixture(scope="module")
-def shared_cache(tmp_path_factory):
-    """One cache for the module's engine tests, so each engine compiles once per run (not per test)."""
-    return tmp_path_factory.mktemp("casadi-cache")
-
-
-@pytest.fixture(autouse=True)
-def isolated(monkeypatch, shared_cache):
-    """Every test: the module's temporary cache, compilation on (whatever the caller's environment)."""
-    monkeypatch.setenv(compiled.CACHE, str(shared_cache))
-    monkeypatch.delenv(compiled.SWITCH, raising=False)
+#: Every test: the module's temporary compile cache, compilation on (conftest).
+pytestmark = pytest.mark.usefixtures("compile_on_in_module_cache")
 
 
 @pytest.fixture

@@ -28,16 +28,8 @@ needs_kernel = pytest.mark.skipif(compiled.compiler() is None or not compiled.cp
                                   reason="no C compiler or no AVX2")
 
 
-@pytest.fixture(scope="module")
-def shared_cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("vector-cache")
-
-
-@pytest.fixture(autouse=True)
-def isolated(monkeypatch, shared_cache):
-    """Every test: the module's temporary cache, compilation on (whatever the caller's environment)."""
-    monkeypatch.setenv(compiled.CACHE, str(shared_cache))
-    monkeypatch.delenv(compiled.SWITCH, raising=False)
+#: Every test: the module's temporary compile cache, compilation on (conftest).
+pytestmark = pytest.mark.usefixtures("compile_on_in_module_cache")
 
 
 def assert_same_bits(got, want):
