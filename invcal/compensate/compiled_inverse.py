@@ -16,11 +16,9 @@ start, near a singularity) is solved again from its ``q0`` by
 then takes. Three steps a pass: from the nominal joints of the paper's
 calibration area three reach the tolerances for most points, and the few that need a
 fourth pay for a second pass instead of every point paying for a fourth step
-(a step is about a fifth of a point's time: 2.08 µs with four steps, 1.62 with
-three, timed by hand on one thread with CasADi's C of one point at a time,
-before the LU of :mod:`~invcal.compensate.static_lu` replaced its QR solve;
-``benchmarks/run.py``'s ``invcal_compiled_batched`` row gives the points each
-pass accepted). Where the processor has AVX2 the passes run four points at once
+(``benchmarks/run.py``'s ``invcal_compiled_batched`` row gives the points each
+pass accepted; its ``single_point`` task times four steps against three and a
+retry on the real-time path, ``kinematic_calibration_4_steps_no_retry``). Where the processor has AVX2 the passes run four points at once
 (:mod:`invcal.model.vectorised`, bit for bit CasADi's C of one point at a time).
 """
 

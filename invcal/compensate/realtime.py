@@ -20,8 +20,8 @@ What the expression computes, per compensator:
   ``-∂e/∂q`` up to the rotation vector's Jacobian (the identity at ``e = 0``,
   so the steps converge quadratically to a solution of ``e = 0``), ``z`` the desired pose or the
   measurement-based target of :func:`~invcal.compensate.optimisation.measurement_targets`;
-  ``J^-1 e`` by an LU in a pivot order fixed for the robot (:mod:`~invcal.compensate.static_lu`: half
-  the operations of CasADi's symbolic QR; a step whose pivot falls below its bound fails the pose);
+  ``J^-1 e`` by an LU in a pivot order fixed for the robot (:mod:`~invcal.compensate.static_lu`: about
+  half the operations of CasADi's symbolic QR, counted in its tests; a step whose pivot falls below its bound fails the pose);
   the answer is used only if every step lowered the batched engine's cost ``Σ w e²`` or ended within
   the tolerances (:func:`newton_solve`), otherwise the pose goes to the batched engine. Its
   Levenberg-Marquardt steps (damped, with the rotation vector's exact Jacobian) take the same rule
