@@ -285,6 +285,52 @@ def test_ctrl_c_during_the_solve_exits_130_with_nothing_written(files, tmp_path)
     assert stdout == "" and not out.exists()
 
 
+LOST_INTERRUPT = textwrap.dedent('''
+    """invcal identify with a Ctrl-C at the objective's eighth evaluation whose KeyboardInterrupt gets lost."""
+    import signal
+    import sys
+
+    from invcal.identify import least_squares
+
+    _real = least_squares.BatchedObjective._value_at
+    calls = []
+
+
+    def _value_at(self, x):
+        calls.append(1)
+        if len(calls) == 8:
+            try:  # the watch's handler runs (the objective is marked failed), its exception is swallowed,
+                signal.raise_signal(signal.SIGINT)  # as when the signal lands in glue code between callbacks
+            except KeyboardInterrupt:
+                pass
+        return _real(self, x)
+
+
+    least_squares.BatchedObjective._value_at = _value_at
+    from invcal.cli import main
+
+    sys.exit(main(sys.argv[1:]))
+''')
+
+
+def test_ctrl_c_whose_exception_is_lost_still_prints_one_line(files, tmp_path):
+    """A Ctrl-C whose KeyboardInterrupt never reaches CasADi (CI saw this once in the test above, a timing-
+    dependent landing; here it is forced): the solve goes on, every later evaluation fails on the objective's
+    record, and CasADi prints a warning and a traceback for each as IPOPT steps back. None of that echo reaches
+    the user: the progress line, one line for the interrupt, exit 130, nothing written. Without the watch
+    dropping an interrupted solve's output this test printed those tracebacks."""
+    script = tmp_path / "lost.py"
+    script.write_text(LOST_INTERRUPT)
+    out = tmp_path / "id"
+    proc = subprocess.run([sys.executable, str(script), "identify", "puma560", str(files["dir"] / "cmm.csv"),
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 130, proc.stderr
+    progress, *rest = proc.stderr.splitlines()
+    assert progress.startswith("identifying kinematic errors"), proc.stderr
+    assert rest == ["invcal: interrupted; nothing written"], proc.stderr
+    assert proc.stdout == "" and not out.exists()
+
+
 # ---------------------------------------------------------------- 9. identify_linear on position-only data
 def test_linear_method_on_positions_fits_them_without_nan():
     robot = puma560().with_hayati()

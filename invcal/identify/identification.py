@@ -513,7 +513,11 @@ class _InterruptWatch:
     which would read as a solver failure. In the main thread (the only one
     that receives signals) this records the SIGINT with its own handler
     (which still raises, so CasADi still stops the solver), keeps CasADi's
-    warning off stderr, and raises ``KeyboardInterrupt`` after the solve
+    warning off stderr (after a Ctrl-C, everything the solve printed is dropped:
+    the warning and the tracebacks of the callbacks' evaluations failed by
+    ``on_interrupt``, which CasADi prints as IPOPT steps back from them;
+    a solve that is not interrupted keeps all it printed), and raises
+    ``KeyboardInterrupt`` after the solve
     (where another SIGINT handler is installed, it recognises the interrupt
     by CasADi's warning instead). Elsewhere it does nothing.
 
@@ -551,9 +555,8 @@ class _InterruptWatch:
         text = self.buffer.getvalue()
         if "KeyboardInterruptException" in text:
             self.interrupted = True
-            text = "".join(line for line in text.splitlines(True) if "KeyboardInterruptException" not in line)
-        if text:
-            sys.stderr.write(text)
+        if text and not self.interrupted:  # after a Ctrl-C it is only the interrupt's echo: CasADi's warning,
+            sys.stderr.write(text)         # and the callbacks' tracebacks of the evaluations failed after it
         if self.interrupted and exc_type is None:
             raise KeyboardInterrupt
         return False
