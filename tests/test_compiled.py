@@ -346,6 +346,17 @@ def test_compiled_inverse_later_passes_go_on_from_where_the_last_stopped():
         CompiledInverse(robot, passes=0)
 
 
+def test_compiled_inverse_refuses_targets_and_starts_of_the_wrong_shapes():
+    """Mismatched batches are refused with the shapes named, before anything runs."""
+    robot = puma560_actual()
+    engine = CompiledInverse(robot)
+    T, q0 = area_targets(robot, 3, seed=5)
+    with pytest.raises(ValueError, match=r"T must be \(N, 4, 4\).*\(3, 16\)"):
+        engine.solve(T.reshape(3, 16), q0)
+    with pytest.raises(ValueError, match=r"q0 must be \(3, 6\).*\(2, 6\)"):
+        engine.solve(T, q0[:2])
+
+
 @needs_compiler
 @pytest.mark.parametrize("scale", [0.05, 0.3])
 def test_compiled_inverse_from_far_starts_gives_solve_poses_answer(rng, scale):

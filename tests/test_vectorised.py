@@ -189,6 +189,17 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
 
 
 @needs_kernel
+def test_the_kinematics_kernel_is_written_once(monkeypatch):
+    """CompiledKinematics asks whether there is a kernel and hands the one it got to BatchedFunction: its
+    source is written once per engine (it was twice)."""
+    written = []
+    real = vectorised.vector_source
+    monkeypatch.setattr(vectorised, "vector_source", lambda *a, **k: written.append(a[1]) or real(*a, **k))
+    engine = CompiledKinematics(puma560_actual())
+    assert engine.engine == "vector" and written == ["invcal_vec_fk_jacobian_mvec"]
+
+
+@needs_kernel
 def test_the_kernel_is_cached_on_disk_and_loaded_from_it(monkeypatch, tmp_path):
     monkeypatch.setenv(compiled.CACHE, str(tmp_path))
     x = ca.SX.sym("x", 3)

@@ -346,6 +346,10 @@ class BatchedFunction:
         Whether to use the four-point kernel where it can (``False``: CasADi's map always).
     vector_trig : bool
         The kernel's sines and cosines by ``libmvec`` (:func:`invcal.model.vectorised.vector_source`).
+    kernel : optional
+        The four-point kernel of ``function`` already made by :func:`invcal.model.vectorised.vector_kernel`
+        (with this ``vector_trig``), for a caller that had to know whether there is one: used as it is, not
+        written again.
 
     Attributes
     ----------
@@ -362,7 +366,7 @@ class BatchedFunction:
     """
 
     def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=(), vector=True,
-                 vector_trig=False):
+                 vector_trig=False, kernel=None):
         self.chunk = int(chunk)
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
@@ -374,8 +378,8 @@ class BatchedFunction:
         self.sizes_out = [function.nnz_out(i) for i in range(function.n_out())]
         # four points at once where it can (AVX2, an SX function of the operations it writes, no shared
         # inputs), else CasADi's C of one point at a time through its map
-        self.kernel = None
-        if vector and not self.shared:
+        self.kernel = kernel if vector and not self.shared else None
+        if self.kernel is None and vector and not self.shared:
             from .vectorised import vector_kernel
 
             self.kernel = vector_kernel(function, vector_trig)

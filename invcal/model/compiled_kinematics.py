@@ -67,9 +67,10 @@ class CompiledKinematics:
 
         self.n = robot.n
         fused = fk_jacobian_function(robot)  # q in: the kernel takes the cosines and sines itself
-        self._takes_q = vector and vector_kernel(fused, vector_trig=True) is not None
+        kernel = vector_kernel(fused, vector_trig=True) if vector else None  # written and loaded once
+        self._takes_q = kernel is not None
         if self._takes_q:
-            self._batched = BatchedFunction(fused, chunk, vector_trig=True)
+            self._batched = BatchedFunction(fused, chunk, vector_trig=True, kernel=kernel)
         else:
             self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk, vector=vector)
         self.compiled = self._batched.compiled
