@@ -93,11 +93,10 @@ from .static_lu import lu_solve, pivot_order
 #: nominal joint values of the paper's calibration area (a few mm, a few
 #: degrees off) the iteration reaches 1e-9 mm in 3 steps for most poses (95 % of
 #: the paper study's test poses for the kinematic calibration), the rest in 4.
-#: A step is about a fifth of the expression's C time (timed by hand on this
-#: study's optimisation, C calls alone: 2.5 µs with 4 steps, 2.0 µs with 3),
-#: so three steps and a retry for the few should cost less per pose than four
-#: steps for all; ``benchmarks/run.py`` times both forms of the kinematic
-#: calibration in the same rounds (row ``kinematic_calibration_4_steps_no_retry``).
+#: Three steps and a retry for the few, rather than four steps for all: which
+#: costs less per pose is measured, not assumed: ``benchmarks/run.py`` times
+#: both forms of the kinematic calibration in the same rounds (row
+#: ``kinematic_calibration_4_steps_no_retry`` beside ``kinematic_calibration``).
 NEWTON_STEPS = 3
 #: Newton steps of their second expression (the retry), evaluated only for a pose
 #: that the first leaves outside the tolerances after descending steps: it goes on
