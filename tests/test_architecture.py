@@ -17,7 +17,7 @@ PACKAGE = Path(invcal.__file__).parent
 #: Bottom to top. Each entry may import itself and the entries before it.
 LAYERS = ("helpers", "model", "measure", "identify", "compensate", "evaluate", "study", "sweep", "cli")
 #: The top-level helper modules: importable from anywhere, importing no other invcal module.
-HELPERS = {"errors", "fileio", "provenance", "timing"}
+HELPERS = {"errors", "fileio", "interrupts", "provenance", "timing"}
 #: The public API and the ``python -m invcal`` entry point sit above every layer.
 SURFACE = {"", "__main__"}
 

@@ -738,23 +738,6 @@ def test_after_a_failure_every_evaluation_fails_and_the_first_is_kept():
             evaluate(x + 1.0)  # a new point: not the cached value
 
 
-def test_a_ctrl_c_during_a_solve_marks_the_objective_failed():
-    """The signal watch of a solve calls its hook at the SIGINT (the batched engine's objective then fails
-    every later evaluation), before the KeyboardInterrupt it raises."""
-    import signal
-
-    from invcal.identify.identification import _InterruptWatch
-
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("another SIGINT handler is installed: the watch leaves it alone")
-    calls = []
-    with pytest.raises(KeyboardInterrupt):
-        with _InterruptWatch(lambda: calls.append("interrupted")):
-            signal.raise_signal(signal.SIGINT)
-    assert calls == ["interrupted"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
-
-
 @pytest.mark.parametrize("raised", [KeyboardInterrupt, RuntimeError])
 def test_a_failed_evaluation_stops_a_solve_that_would_never_end(hayati, cli_options, monkeypatch, raised):
     """IPOPT with tolerances it can never meet (as the CLI's Ctrl-C test): an exception raised inside a value

@@ -200,6 +200,21 @@ def test_the_kinematics_kernel_is_written_once(monkeypatch):
 
 
 @needs_kernel
+def test_a_kernel_of_another_function_or_trig_is_refused():
+    robot = puma560_actual()
+    fused = fk_jacobian_function(robot)
+    kernel = vectorised.vector_kernel(fused, vector_trig=True)
+    assert BatchedFunction(fused, vector_trig=True, kernel=kernel).engine == "vector"
+    with pytest.raises(ValueError, match="invcal_vec_fk_jacobian_mvec with 3 arrays, not this function's "
+                                         "invcal_vec_fk_jacobian with 3"):
+        BatchedFunction(fused, kernel=kernel)  # the kernel's sines are libmvec's, this one's the C library's
+    with pytest.raises(ValueError, match="not this function's invcal_vec_fk_jacobian_trig_mvec"):
+        BatchedFunction(fk_jacobian_function(robot, "fk_jacobian_trig", trig=True), vector_trig=True, kernel=kernel)
+    with pytest.raises(ValueError, match="vector=False rules it out"):
+        BatchedFunction(fused, vector=False, vector_trig=True, kernel=kernel)
+
+
+@needs_kernel
 def test_the_kernel_is_cached_on_disk_and_loaded_from_it(monkeypatch, tmp_path):
     monkeypatch.setenv(compiled.CACHE, str(tmp_path))
     x = ca.SX.sym("x", 3)

@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ..identify.identification import PoseWeights
+from ..interrupts import InterruptWatch
 from ..model import symbolic
 from ..model.pose import pose_error
 from ..model.rotations import matrix_from_rotvec
@@ -185,15 +186,19 @@ class IpoptOptimisation(Compensator, _Targets):
         q = np.empty_like(q0f)
         status = np.empty(q0f.shape[0], dtype="<U40")
         iterations = np.zeros(q0f.shape[0], dtype=int)
-        for k in range(q0f.shape[0]):
-            p = z[k].T.ravel()  # ca.vec is column-major
-            if self._redundant:
-                p = np.concatenate([p, q0f[k]])
-            sol = self._solver(x0=q0f[k], p=p, **({"lbg": 0.0, "ubg": 0.0} if self._redundant else {}))
-            stats = self._solver.stats()
-            q[k] = np.asarray(sol["x"]).ravel()
-            status[k] = "converged" if stats["return_status"] == "Solve_Succeeded" else f"ipopt:{stats['return_status']}"
-            iterations[k] = stats["iter_count"]
+        with InterruptWatch() as watch:  # a Ctrl-C stops the loop as a KeyboardInterrupt, not a point's status
+            for k in range(q0f.shape[0]):
+                p = z[k].T.ravel()  # ca.vec is column-major
+                if self._redundant:
+                    p = np.concatenate([p, q0f[k]])
+                sol = self._solver(x0=q0f[k], p=p, **({"lbg": 0.0, "ubg": 0.0} if self._redundant else {}))
+                if watch.stopped():
+                    break
+                stats = self._solver.stats()
+                q[k] = np.asarray(sol["x"]).ravel()
+                status[k] = ("converged" if stats["return_status"] == "Solve_Succeeded"
+                             else f"ipopt:{stats['return_status']}")
+                iterations[k] = stats["iter_count"]
         residual = pose_error(z, self.model.fk(q))
         # Solve_Succeeded means a stationary point of the cost; the target is reached only where the pose
         # error is within the tolerances (an unreachable target's closest pose is not a compensation)

@@ -55,10 +55,6 @@ Three solvers:
 from __future__ import annotations
 
 import dataclasses
-import io
-import signal
-import sys
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -67,6 +63,7 @@ import numpy as np
 import scipy.optimize
 
 from ..errors import InputError
+from ..interrupts import InterruptWatch
 from ..measure.registration import RegistrationError, register
 from ..model import symbolic
 from ..model.parameters import N_COLUMNS
@@ -502,64 +499,6 @@ def _checked(result, q, w, frames, marker=None, columns=None, factor=None):
     result.success = False
     result.status = "not identifiable"
     return result
-
-
-class _InterruptWatch:
-    """Make a Ctrl-C (SIGINT) during a CasADi solve a ``KeyboardInterrupt`` again.
-
-    CasADi checks for Ctrl-C between IPOPT iterations (``PyErr_CheckSignals``),
-    turns the pending ``KeyboardInterrupt`` into its own C++ exception, prints
-    a warning and returns normally with status ``NonIpopt_Exception_Thrown``,
-    which would read as a solver failure. In the main thread (the only one
-    that receives signals) this records the SIGINT with its own handler
-    (which still raises, so CasADi still stops the solver), keeps CasADi's
-    warning off stderr (after a Ctrl-C, everything the solve printed is dropped:
-    the warning and the tracebacks of the callbacks' evaluations failed by
-    ``on_interrupt``, which CasADi prints as IPOPT steps back from them;
-    a solve that is not interrupted keeps all it printed), and raises
-    ``KeyboardInterrupt`` after the solve
-    (where another SIGINT handler is installed, it recognises the interrupt
-    by CasADi's warning instead). Elsewhere it does nothing.
-
-    ``on_interrupt``: called at the SIGINT, before the ``KeyboardInterrupt``: the batched engine's objective
-    then fails every later evaluation (:meth:`~invcal.identify.least_squares.BatchedObjective.fail`), so the
-    solve stops even when the interrupt lands in its Python callbacks, which IPOPT would step back from.
-    """
-
-    def __init__(self, on_interrupt=None):
-        self.on_interrupt = on_interrupt
-
-    def __enter__(self):
-        self.interrupted = False
-        self.active = threading.current_thread() is threading.main_thread()
-        self.handler = None
-        if self.active:
-            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-                self.handler = signal.signal(signal.SIGINT, self._on_sigint)
-            self.stderr, self.buffer = sys.stderr, io.StringIO()
-            sys.stderr = self.buffer
-        return self
-
-    def _on_sigint(self, signum, frame):
-        self.interrupted = True
-        if self.on_interrupt is not None:
-            self.on_interrupt()
-        raise KeyboardInterrupt
-
-    def __exit__(self, exc_type, exc, tb):
-        if not self.active:
-            return False
-        if self.handler is not None:
-            signal.signal(signal.SIGINT, self.handler)
-        sys.stderr = self.stderr
-        text = self.buffer.getvalue()
-        if "KeyboardInterruptException" in text:
-            self.interrupted = True
-        if text and not self.interrupted:  # after a Ctrl-C it is only the interrupt's echo: CasADi's warning,
-            sys.stderr.write(text)         # and the callbacks' tracebacks of the evaluations failed after it
-        if self.interrupted and exc_type is None:
-            raise KeyboardInterrupt
-        return False
 
 
 def _enough(meas, count, per, p, kind):
@@ -1247,7 +1186,8 @@ def _solve(problem, x0, method, tol, max_iter, hessian):
         solver = ca.nlpsol("identification", "ipopt", {"x": problem.x, "f": problem.f}, options)
         t0 = time.perf_counter()
         objective = getattr(problem, "objective", None)  # the batched engine's
-        with _InterruptWatch(None if objective is None else lambda: objective.fail(KeyboardInterrupt())):
+        with InterruptWatch(None if objective is None else lambda: objective.fail(KeyboardInterrupt()),
+                            None if objective is None else lambda: objective.failure):
             sol = solver(x0=x0)
         seconds = time.perf_counter() - t0
         _raise_callback_failure(problem)

@@ -349,7 +349,8 @@ class BatchedFunction:
     kernel : optional
         The four-point kernel of ``function`` already made by :func:`invcal.model.vectorised.vector_kernel`
         (with this ``vector_trig``), for a caller that had to know whether there is one: used as it is, not
-        written again.
+        written again. Refused (``ValueError``) when its symbol or its number of arrays is not this
+        function's, or with ``vector=False`` or shared inputs.
 
     Attributes
     ----------
@@ -378,11 +379,19 @@ class BatchedFunction:
         self.sizes_out = [function.nnz_out(i) for i in range(function.n_out())]
         # four points at once where it can (AVX2, an SX function of the operations it writes, no shared
         # inputs), else CasADi's C of one point at a time through its map
-        self.kernel = kernel if vector and not self.shared else None
-        if self.kernel is None and vector and not self.shared:
-            from .vectorised import vector_kernel
+        self.kernel = None
+        if vector and not self.shared:
+            from .vectorised import kernel_symbol, vector_kernel
 
-            self.kernel = vector_kernel(function, vector_trig)
+            if kernel is not None and (kernel.__name__ != kernel_symbol(function, vector_trig)
+                                       or len(kernel.argtypes) != 1 + function.n_in() + function.n_out()):
+                raise ValueError(f"{function.name()}: the kernel given is {kernel.__name__} with "
+                                 f"{len(kernel.argtypes) - 1} arrays, not this function's "
+                                 f"{kernel_symbol(function, vector_trig)} with {function.n_in() + function.n_out()}")
+            self.kernel = vector_kernel(function, vector_trig) if kernel is None else kernel
+        elif kernel is not None:
+            why = "shared inputs" if self.shared else "vector=False"
+            raise ValueError(f"{function.name()}: a kernel is given, but {why} rules it out")
         if self.kernel is not None:
             self.mapped, self.compiled, self.engine = None, True, "vector"
         else:

@@ -234,6 +234,11 @@ def _kernel(source: str, symbol: str, n_args: int, cc: tuple, libraries: tuple =
     return function
 
 
+def kernel_symbol(function: ca.Function, vector_trig: bool = False) -> str:
+    """The C symbol of ``function``'s four-point kernel (``vector_trig`` as :func:`vector_kernel`)."""
+    return f"invcal_vec_{function.name()}" + ("_mvec" if vector_trig else "")
+
+
 def vector_kernel(function: ca.Function, vector_trig: bool = False):
     """The compiled four-point kernel of ``function`` (see the module's notes), or ``None``.
 
@@ -248,7 +253,7 @@ def vector_kernel(function: ca.Function, vector_trig: bool = False):
     cc = _c.compiler()
     if cc is None:
         return None  # CasADi's map falls back too, and says so
-    symbol = f"invcal_vec_{function.name()}" + ("_mvec" if vector_trig else "")
+    symbol = kernel_symbol(function, vector_trig)
     try:
         source = vector_source(function, symbol, vector_trig)
     except (Unsupported, ValueError) as exc:
