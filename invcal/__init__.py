@@ -4,7 +4,7 @@ The packages follow the data flow, each importing only those before it::
 
     model -> measure -> identify -> compensate -> evaluate -> study -> sweep -> cli
 
-(``fileio``, ``provenance`` and ``timing`` are helpers any of them may use).
+(``errors``, ``fileio``, ``interrupts``, ``provenance`` and ``timing`` are helpers any of them may use).
 This module is the public API.
 
 Lengths are in mm and angles in rad throughout the library; see

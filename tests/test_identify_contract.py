@@ -315,10 +315,11 @@ LOST_INTERRUPT = textwrap.dedent('''
 
 def test_ctrl_c_whose_exception_is_lost_still_prints_one_line(files, tmp_path):
     """A Ctrl-C whose KeyboardInterrupt never reaches CasADi, a stand-in for what CI once saw in the test above
-    (the same leaked warnings and tracebacks; where the signal landed there is not known): the solve goes on, every later evaluation fails on the objective's
-    record, and CasADi prints a warning and a traceback for each as IPOPT steps back. None of that echo reaches
-    the user: the progress line, one line for the interrupt, exit 130, nothing written. Without the watch
-    dropping an interrupted solve's output this test printed those tracebacks."""
+    (the same leaked warnings and tracebacks; where the signal landed there is not known): the solve goes on,
+    every later evaluation fails on the objective's record, and CasADi prints a warning and a traceback for
+    each as IPOPT steps back. None of that echo reaches the user: the progress line, one line for the
+    interrupt, exit 130, nothing written. Without the watch dropping an interrupted solve's output this test
+    printed those tracebacks."""
     script = tmp_path / "lost.py"
     script.write_text(LOST_INTERRUPT)
     out = tmp_path / "id"

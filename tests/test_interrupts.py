@@ -1,8 +1,8 @@
 """Ctrl-C around CasADi solves (:mod:`invcal.interrupts`): a ``KeyboardInterrupt``, the echo dropped.
 
-The watch changes the process's SIGINT handler only where it is Python's
-default; under another handler these tests skip (the watch then leaves it
-alone, and only CasADi's warning tells it of an interrupt: tested too).
+Tests marked ``default_handler`` need Python's default SIGINT handler (they
+skip under another); the tests of other handlers install their own and put
+the process's back.
 """
 
 from __future__ import annotations
@@ -58,6 +58,21 @@ def test_a_ctrl_c_whose_exception_was_lost_is_raised_at_the_end(capsys):
 
 
 @default_handler
+def test_a_second_ctrl_c_puts_the_real_stderr_back_at_once():
+    """So that a second interrupt landing as the block ends still leaves the CLI's one line a real stderr."""
+    real = sys.stderr
+    with pytest.raises(KeyboardInterrupt):
+        with InterruptWatch():
+            for _ in range(2):
+                try:
+                    signal.raise_signal(signal.SIGINT)
+                except KeyboardInterrupt:
+                    pass
+            assert sys.stderr is real
+    assert sys.stderr is real
+
+
+@default_handler
 def test_a_genuine_error_before_the_ctrl_c_keeps_what_was_printed(capsys):
     failure = ValueError("a bad measurement row")
     with pytest.raises(KeyboardInterrupt):
@@ -82,15 +97,55 @@ def test_what_an_interrupt_made_fail_is_still_a_ctrl_c():
     assert isinstance(info.value.__cause__, RuntimeError)
 
 
-def test_casadis_warning_is_recognised_under_any_handler(monkeypatch, capsys):
-    """With a handler of the caller's own the watch installs nothing: CasADi's warning is the sign."""
-    monkeypatch.setattr(signal, "getsignal", lambda signum: (lambda *a: None))  # as if another were set
+@pytest.fixture
+def sigint_handler():
+    """Install a SIGINT handler for the test (the process's own put back after it)."""
+    before = signal.getsignal(signal.SIGINT)
+    yield lambda handler: signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGINT, before)
+
+
+def test_another_handler_that_raises_is_called_and_the_interrupt_recorded(sigint_handler, capsys):
+    calls = []
+
+    def own(signum, frame):
+        calls.append(signum)
+        raise KeyboardInterrupt
+
+    sigint_handler(own)
+    with pytest.raises(KeyboardInterrupt):
+        with InterruptWatch(lambda: calls.append("hook")) as watch:
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                pass
+            assert watch.stopped()
+            print("echo", file=sys.stderr)
+    assert calls == [signal.SIGINT, "hook"] and capsys.readouterr().err == ""
+    assert signal.getsignal(signal.SIGINT) is own  # put back
+
+
+def test_another_handler_that_does_not_raise_has_handled_it(sigint_handler, capsys):
+    """A handler of the application's own that only takes note: no interrupt, the output written."""
+    calls = []
+    sigint_handler(lambda signum, frame: calls.append(signum))
+    with InterruptWatch(lambda: calls.append("hook")) as watch:
+        signal.raise_signal(signal.SIGINT)
+        print("a solver's warning", file=sys.stderr)
+        assert not watch.stopped()
+    assert calls == [signal.SIGINT] and capsys.readouterr().err == "a solver's warning\n"
+
+
+def test_with_sigint_ignored_casadis_warning_is_the_sign(sigint_handler, capsys):
+    sigint_handler(signal.SIG_IGN)
     with pytest.raises(KeyboardInterrupt):
         with InterruptWatch() as watch:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # nothing installed
             assert not watch.stopped()
             print(f'CasADi - WARNING("{CASADI_INTERRUPT}")', file=sys.stderr)
             assert watch.stopped()
     assert capsys.readouterr().err == ""
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
 
 
 def test_off_the_main_thread_it_does_nothing(capsys):
@@ -109,8 +164,8 @@ def test_off_the_main_thread_it_does_nothing(capsys):
 
 @default_handler
 def test_a_ctrl_c_stops_the_per_point_ipopt_compensator():
-    """A SIGINT 0.5 s into a loop of per-point IPOPT solves (about 5 ms each here, so thousands of poses
-    would take many seconds): it ends in a ``KeyboardInterrupt``. Before the watch, CasADi turned it into
+    """A SIGINT 0.5 s into a loop of per-point IPOPT solves (1-2 ms each here: the 4000 poses would take
+    several seconds): it ends in a ``KeyboardInterrupt``. Before the watch, CasADi turned it into
     one point's ``ipopt:NonIpopt_Exception_Thrown`` and the loop went on to the end."""
     robot = puma560_actual()
     T, q0 = area_targets(robot, 4000, seed=11)

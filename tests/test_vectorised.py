@@ -199,19 +199,14 @@ def test_the_kinematics_kernel_is_written_once(monkeypatch):
     assert engine.engine == "vector" and written == ["invcal_vec_fk_jacobian_mvec"]
 
 
-@needs_kernel
-def test_a_kernel_of_another_function_or_trig_is_refused():
-    robot = puma560_actual()
-    fused = fk_jacobian_function(robot)
-    kernel = vectorised.vector_kernel(fused, vector_trig=True)
-    assert BatchedFunction(fused, vector_trig=True, kernel=kernel).engine == "vector"
-    with pytest.raises(ValueError, match="invcal_vec_fk_jacobian_mvec with 3 arrays, not this function's "
-                                         "invcal_vec_fk_jacobian with 3"):
-        BatchedFunction(fused, kernel=kernel)  # the kernel's sines are libmvec's, this one's the C library's
-    with pytest.raises(ValueError, match="not this function's invcal_vec_fk_jacobian_trig_mvec"):
-        BatchedFunction(fk_jacobian_function(robot, "fk_jacobian_trig", trig=True), vector_trig=True, kernel=kernel)
-    with pytest.raises(ValueError, match="vector=False rules it out"):
-        BatchedFunction(fused, vector=False, vector_trig=True, kernel=kernel)
+def test_four_point_gives_the_kernel_engine_or_nothing_at_all(monkeypatch):
+    fused = fk_jacobian_function(puma560_actual())
+    if compiled.compiler() is not None and compiled.cpu_has_avx2():
+        assert BatchedFunction.four_point(fused, vector_trig=True).engine == "vector"
+    monkeypatch.setenv(compiled.SWITCH, "0")
+    mapped = []
+    monkeypatch.setattr(ca.Function, "map", lambda *a, **k: mapped.append(a) or None)
+    assert BatchedFunction.four_point(fused, vector_trig=True) is None and mapped == []  # no map built
 
 
 @needs_kernel

@@ -346,11 +346,6 @@ class BatchedFunction:
         Whether to use the four-point kernel where it can (``False``: CasADi's map always).
     vector_trig : bool
         The kernel's sines and cosines by ``libmvec`` (:func:`invcal.model.vectorised.vector_source`).
-    kernel : optional
-        The four-point kernel of ``function`` already made by :func:`invcal.model.vectorised.vector_kernel`
-        (with this ``vector_trig``), for a caller that had to know whether there is one: used as it is, not
-        written again. Refused (``ValueError``) when its symbol or its number of arrays is not this
-        function's, or with ``vector=False`` or shared inputs.
 
     Attributes
     ----------
@@ -367,7 +362,7 @@ class BatchedFunction:
     """
 
     def __init__(self, function: ca.Function, chunk: int = 1000, threads=None, shared=(), vector=True,
-                 vector_trig=False, kernel=None):
+                 vector_trig=False, *, _kernel=None):
         self.chunk = int(chunk)
         self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         self.one = function
@@ -379,19 +374,11 @@ class BatchedFunction:
         self.sizes_out = [function.nnz_out(i) for i in range(function.n_out())]
         # four points at once where it can (AVX2, an SX function of the operations it writes, no shared
         # inputs), else CasADi's C of one point at a time through its map
-        self.kernel = None
-        if vector and not self.shared:
-            from .vectorised import kernel_symbol, vector_kernel
+        self.kernel = _kernel  # the four_point constructor's, made once there
+        if self.kernel is None and vector and not self.shared:
+            from .vectorised import vector_kernel
 
-            if kernel is not None and (kernel.__name__ != kernel_symbol(function, vector_trig)
-                                       or len(kernel.argtypes) != 1 + function.n_in() + function.n_out()):
-                raise ValueError(f"{function.name()}: the kernel given is {kernel.__name__} with "
-                                 f"{len(kernel.argtypes) - 1} arrays, not this function's "
-                                 f"{kernel_symbol(function, vector_trig)} with {function.n_in() + function.n_out()}")
-            self.kernel = vector_kernel(function, vector_trig) if kernel is None else kernel
-        elif kernel is not None:
-            why = "shared inputs" if self.shared else "vector=False"
-            raise ValueError(f"{function.name()}: a kernel is given, but {why} rules it out")
+            self.kernel = vector_kernel(function, vector_trig)
         if self.kernel is not None:
             self.mapped, self.compiled, self.engine = None, True, "vector"
         else:
@@ -406,6 +393,18 @@ class BatchedFunction:
         self._pool = None  # a thread pool for the other threads, made at the first call that uses it
         self._pool_pid = None  # the process that made it: a forked child makes its own
         self._lock = threading.Lock()  # one call at a time: the buffers and the padding are the instance's
+
+    @classmethod
+    def four_point(cls, function: ca.Function, chunk: int = 1000, threads=None, vector_trig=False):
+        """``function`` evaluated by its four-point kernel only, or ``None`` where it has none.
+
+        For a caller that chooses its function by whether there is a kernel: the kernel is written once,
+        and where there is none nothing else (no CasADi map) is built. Arguments as the constructor's.
+        """
+        from .vectorised import vector_kernel
+
+        kernel = vector_kernel(function, vector_trig)
+        return None if kernel is None else cls(function, chunk, threads, vector_trig=vector_trig, _kernel=kernel)
 
     def _run(self, worker, arrays, outs, starts):
         c = self.chunk

@@ -63,15 +63,12 @@ class CompiledKinematics:
     """
 
     def __init__(self, robot, chunk=1000, vector=True):
-        from .vectorised import vector_kernel
-
         self.n = robot.n
-        fused = fk_jacobian_function(robot)  # q in: the kernel takes the cosines and sines itself
-        kernel = vector_kernel(fused, vector_trig=True) if vector else None  # written and loaded once
-        self._takes_q = kernel is not None
-        if self._takes_q:
-            self._batched = BatchedFunction(fused, chunk, vector_trig=True, kernel=kernel)
-        else:
+        # q in, where there is a kernel: it takes the cosines and sines itself (libmvec's)
+        self._batched = (BatchedFunction.four_point(fk_jacobian_function(robot), chunk, vector_trig=True)
+                         if vector else None)
+        self._takes_q = self._batched is not None
+        if not self._takes_q:
             self._batched = BatchedFunction(fk_jacobian_function(robot, trig=True), chunk, vector=vector)
         self.compiled = self._batched.compiled
         self.engine = self._batched.engine
