@@ -176,11 +176,12 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
     # the kernel takes cos q and sin q from libmvec itself, CasADi's C by angle addition from cos_sin's
     # (libmvec too): different roundings, each trig value within 4 ulp (about 4.4e-16) of the exact one,
     # which six links of at most 1 m carry into at most about 6 x 4 x 4.4e-16 x 1000 = 1e-11 mm
-    np.testing.assert_allclose(fast.fk_jacobian(q)[0], scalar.fk_jacobian(q)[0], rtol=0, atol=1e-11)
-    np.testing.assert_allclose(fast.fk_jacobian(q)[1], scalar.fk_jacobian(q)[1], rtol=0, atol=1e-11)
+    (T_fast, J_fast), (T_scalar, J_scalar) = fast.fk_jacobian(q), scalar.fk_jacobian(q)
+    np.testing.assert_allclose(T_fast, T_scalar, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(J_fast, J_scalar, rtol=0, atol=1e-11)
     T_ref, J_ref = robot.fk_jacobian(q)  # the numpy engine, the reference
-    np.testing.assert_allclose(fast.fk_jacobian(q)[0], T_ref, rtol=0, atol=1e-11)
-    np.testing.assert_allclose(fast.fk_jacobian(q)[1], J_ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(T_fast, T_ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(J_fast, J_ref, rtol=0, atol=1e-11)
     T, q0 = area_targets(robot, 300, rng)
     inv, inv_c = CompiledInverse(robot), CompiledInverse(robot, vector=False)
     assert inv.engine == "vector" and inv_c.engine == "casadi_c"
@@ -190,8 +191,8 @@ def test_engines_choose_the_kernel_and_give_the_scalar_engines_values(rng):
 
 @needs_kernel
 def test_the_kinematics_kernel_is_written_once(monkeypatch):
-    """CompiledKinematics asks whether there is a kernel and hands the one it got to BatchedFunction: its
-    source is written once per engine (it was twice)."""
+    """CompiledKinematics asks for the kernel through BatchedFunction.four_point, which keeps the one it
+    made: its source is written once per engine (it was twice)."""
     written = []
     real = vectorised.vector_source
     monkeypatch.setattr(vectorised, "vector_source", lambda *a, **k: written.append(a[1]) or real(*a, **k))

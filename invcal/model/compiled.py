@@ -98,8 +98,8 @@ def compiler():
 def function_key(function: ca.Function) -> str:
     """The cache key of ``function``: SHA-256 of its serialisation, the CasADi version, the compiler and flags."""
     cc = compiler()
-    return cache_key(function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS), sys.platform,
-                platform.machine())
+    return cache_key(function.serialize(), ca.__version__, "" if cc is None else cc[1], " ".join(FLAGS),
+                     sys.platform, platform.machine())
 
 
 def cache_key(*parts: str) -> str:
@@ -150,7 +150,7 @@ def compile_function(function: ca.Function) -> ca.Function:
         return Path(build) / f"{name}.c"
 
     compiled, failure = cached_library(name, function_key(function), generate, cc[0], FLAGS, (),
-                                lambda library: ca.external(name, str(library)))
+                                       lambda library: ca.external(name, str(library)))
     if failure is None:
         return compiled
     what = "compiling" if failure.startswith("compile") else "loading the compiled"
@@ -257,7 +257,7 @@ def _cos_sin_kernel():
         return source
 
     function, failure = cached_library("cos_sin", key, generate, cc[0], _COS_SIN_FLAGS, _COS_SIN_LIBS,
-                                lambda library: ctypes.CDLL(str(library)).invcal_cos_sin)
+                                       lambda library: ctypes.CDLL(str(library)).invcal_cos_sin)
     if failure is not None:
         EVENTS.append(("cos_sin", failure, "fallback", 0.0))
         return None

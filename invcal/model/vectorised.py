@@ -225,18 +225,13 @@ def _kernel(source: str, symbol: str, n_args: int, cc: tuple, libraries: tuple =
         return path
 
     function, failure = _c.cached_library(symbol, key, generate, list(cc[0]), FLAGS, libraries,
-                                   lambda library: getattr(ctypes.CDLL(str(library)), symbol))
+                                          lambda library: getattr(ctypes.CDLL(str(library)), symbol))
     if failure is not None:
         _c.EVENTS.append((symbol, failure, "fallback", 0.0))
         return None
     function.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * n_args
     function.restype = None
     return function
-
-
-def kernel_symbol(function: ca.Function, vector_trig: bool = False) -> str:
-    """The C symbol of ``function``'s four-point kernel (``vector_trig`` as :func:`vector_kernel`)."""
-    return f"invcal_vec_{function.name()}" + ("_mvec" if vector_trig else "")
 
 
 def vector_kernel(function: ca.Function, vector_trig: bool = False):
@@ -253,7 +248,7 @@ def vector_kernel(function: ca.Function, vector_trig: bool = False):
     cc = _c.compiler()
     if cc is None:
         return None  # CasADi's map falls back too, and says so
-    symbol = kernel_symbol(function, vector_trig)
+    symbol = f"invcal_vec_{function.name()}" + ("_mvec" if vector_trig else "")
     try:
         source = vector_source(function, symbol, vector_trig)
     except (Unsupported, ValueError) as exc:
