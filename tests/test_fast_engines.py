@@ -25,7 +25,7 @@ from invcal.compensate.newton import NewtonRaphson, condition_number_1
 from invcal.compensate.pisigma import PiSigma, wrap_angle
 from invcal.compensate.realtime import OnePose, RealtimeCompensator
 from invcal.measure.paths import singular_path
-from invcal.model import kinematics
+from invcal.model import compiled, kinematics
 from invcal.study import pipeline
 
 EPS = np.finfo(float).eps
@@ -345,7 +345,8 @@ def test_realtime_retry_is_for_newton_steps_only(calibration):
 
 def test_newton_raphsons_step_residual_check_refuses_a_wrong_solve(calibration, monkeypatch):
     """The real-time Newton-Raphson verifies its LU's step (``J dq - dx`` against ``cond x dx``): a solve
-    wrong by one part in a million (a hundred million times what the check allows) is refused and the pose
+    wrong by one part in a million (1e7 / cond times what the check allows, cond the Jacobian's 1-norm
+    condition number) is refused and the pose
     goes to the batched compensator; the right one is accepted."""
     from invcal.compensate import realtime
 
@@ -360,7 +361,7 @@ def test_newton_raphsons_step_residual_check_refuses_a_wrong_solve(calibration, 
         return x * (1 + 1e-6), ok
 
     monkeypatch.setattr(realtime, "lu_solve", off_by_a_millionth)
-    monkeypatch.setenv("INVCAL_COMPILE", "0")  # the virtual machine: no library compiled for a test's expression
+    monkeypatch.setenv(compiled.SWITCH, "0")  # the virtual machine: no library compiled for a test's expression
     wrong = RealtimeCompensator(nr)
     batched = nr.compensate(T, q0)
     for k in range(8):

@@ -167,10 +167,10 @@ def test_hayati_links(rng):
         robot.error_to(moved)
 
 
-def test_the_factored_link_product_is_the_4x4_product_in_fewer_operations(rng):
+def test_the_factored_link_product_is_the_4x4_product_in_fewer_operations(rng, monkeypatch):
     """``symbolic.times_link`` (the chain's ``T Rz (Tz Tx Rx)``) against ``T`` times
     ``link_transform_trig``'s matrix: equal to rounding (1e-12 on entries of at most 1e3 mm, a few ulp), and
-    fewer CasADi instructions for the Puma's fk (427 against 512 when written)."""
+    fewer CasADi instructions for the Puma's fk (313 against 384 with CasADi 3.8.2)."""
     import casadi as ca
 
     from invcal.model import symbolic
@@ -178,9 +178,12 @@ def test_the_factored_link_product_is_the_4x4_product_in_fewer_operations(rng):
     T = ca.SX.sym("T", 3, 4)
     T4 = ca.vertcat(T, ca.DM([[0.0, 0.0, 0.0, 1.0]]))
     c, s = ca.SX.sym("c"), ca.SX.sym("s")
+    def product_link(T, ct, st, d, a, alpha):
+        return ca.mtimes(T, symbolic.link_transform_trig(ct, st, d, a, alpha))
+
     for d, a, alpha in [(0.0, 431.8, 0.0), (149.09, 0.0, -np.pi / 2), (433.07, 20.3, np.pi / 2), (56.25, 0.0, 0.3)]:
         ours = ca.Function("ours", [T, c, s], [symbolic.times_link(T4, c, s, d, a, alpha)])
-        product = ca.Function("product", [T, c, s], [ca.mtimes(T4, symbolic.link_transform_trig(c, s, d, a, alpha))])
+        product = ca.Function("product", [T, c, s], [product_link(T4, c, s, d, a, alpha)])
         for _ in range(5):
             R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
             Tv = np.hstack([R, rng.uniform(-1e3, 1e3, (3, 1))])
@@ -192,13 +195,6 @@ def test_the_factored_link_product_is_the_4x4_product_in_fewer_operations(rng):
     robot = puma560_actual()
     fk = ca.Function("fk", [q], [symbolic.chain_frames(q, robot)[1]]).n_instructions()
 
-    def product_chain(T, ct, st, d, a, alpha):
-        return ca.mtimes(T, symbolic.link_transform_trig(ct, st, d, a, alpha))
-
-    old = symbolic.times_link
-    try:
-        symbolic.times_link = product_chain
-        fk_product = ca.Function("fk", [q], [symbolic.chain_frames(q, robot)[1]]).n_instructions()
-    finally:
-        symbolic.times_link = old
+    monkeypatch.setattr(symbolic, "times_link", product_link)
+    fk_product = ca.Function("fk", [q], [symbolic.chain_frames(q, robot)[1]]).n_instructions()
     assert fk < 0.9 * fk_product, (fk, fk_product)

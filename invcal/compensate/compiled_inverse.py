@@ -123,7 +123,7 @@ class CompiledInverse:
         Raises
         ------
         ValueError
-            ``T`` not ``(N, 4, 4)``, or ``q0`` not ``(N, 6)`` with the same ``N``.
+            ``T`` not ``(N, 4, 4)``, or ``q0`` not ``(N, n)`` with the same ``N``.
 
         Returns
         -------
@@ -137,8 +137,9 @@ class CompiledInverse:
         q0 = np.ascontiguousarray(q0, dtype=float)
         if T.ndim != 3 or T.shape[1:] != (4, 4):
             raise ValueError(f"T must be (N, 4, 4) target frames, got shape {T.shape}")
-        if q0.shape != (T.shape[0], 6):
-            raise ValueError(f"q0 must be ({T.shape[0]}, 6) starts, one per target of T, got shape {q0.shape}")
+        if q0.shape != (T.shape[0], self.robot.n):
+            raise ValueError(f"q0 must be ({T.shape[0]}, {self.robot.n}) starts, one per target of T, got shape "
+                             f"{q0.shape}")
         N = T.shape[0]
         T16 = T.reshape(N, 16)
         # a non-finite iterate has a NaN error, which passes no comparison: its ok and more are 0

@@ -197,7 +197,7 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
     def cost(err):
         return ca.dot(w, err * err)
 
-    errors, solved = [], 1
+    errors, descended = [], 1  # every step's pivots passed, then every step descended
     if n == 6:
         # ∂e/∂q = -[J_p; L(e_r)⁻¹ J_ω], the rotation vector's Jacobian L → I as e → 0: Newton on -J (the
         # geometric Jacobian) converges quadratically too, at a fraction of the expression's size; an LU
@@ -214,9 +214,8 @@ def newton_solve(robot, z, q0, steps, tol_mm, tol_rad, metric=None, weights=None
     for _ in range(steps):
         q, e_start, pivots = step(q, z)
         errors.append(e_start)
-        solved = solved * pivots
+        descended = descended * pivots
     errors.append(ca.Function("pose_error", [qs, zs], [e])(q, z))
-    descended = solved
     for before, after in zip(errors[:-1], errors[1:]):
         descended = descended * ca.logic_or(cost(after) <= cost(before), within(after))
     done = within(errors[-1])

@@ -41,6 +41,8 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from ..identify.identifiability import PRISMATIC_SPAN_MM
+
 #: A pivot at most this fraction of the largest weighed entry of its column (rows left) fails the solve (see the
 #: module's notes for why it is loose).
 THRESHOLD = 1e-6
@@ -48,8 +50,6 @@ THRESHOLD = 1e-6
 SINGULAR = 1e-10
 #: Joint samples and the seed of :func:`pivot_order` (fixed: the same robot, the same order, the same bytes).
 SAMPLES, SEED = 64, 20240601
-#: Where a joint has no finite limit: revolute joints sampled over a turn (rad), prismatic ones over this (mm).
-PRISMATIC_SPAN_MM = 500.0
 
 
 class StaticPivots(NamedTuple):
@@ -60,26 +60,22 @@ class StaticPivots(NamedTuple):
 
 
 def _samples(robot, count, seed):
-    """``(count, n)`` joint values (rad, mm) within the robot's limits (or the spans above where infinite)."""
-    n = robot.n
-    prismatic = np.asarray(getattr(robot, "prismatic", np.zeros(n, bool)), dtype=bool)
-    span = np.where(prismatic, PRISMATIC_SPAN_MM, np.pi)
-    lower = np.asarray(getattr(robot, "lower", np.full(n, -np.inf)), dtype=float)
-    upper = np.asarray(getattr(robot, "upper", np.full(n, np.inf)), dtype=float)
-    lower = np.where(np.isfinite(lower), lower, -span)
-    upper = np.where(np.isfinite(upper), upper, span)
-    return np.random.default_rng(seed).uniform(lower, upper, (count, n))
+    """``(count, n)`` joint values (rad, mm) within the robot's limits; where a limit is infinite, half a turn
+    (revolute) or half of :data:`~invcal.identify.identifiability.PRISMATIC_SPAN_MM` (prismatic) from 0."""
+    half = np.where(robot.prismatic, PRISMATIC_SPAN_MM / 2, np.pi)
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -half)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, half)
+    return np.random.default_rng(seed).uniform(lower, upper, (count, robot.n))
 
 
-def pivot_order(robot, samples=SAMPLES, seed=SEED) -> StaticPivots:
+def pivot_order(robot) -> StaticPivots:
     """The elimination plan for the robot's ``(6, 6)`` geometric Jacobian (see the module's notes).
 
     Parameters
     ----------
     robot : DHRobot or SerialChain
-        Six joints (its ``fk_jacobian`` gives the Jacobians).
-    samples : int
-        Joint values drawn (seeded) within the robot's limits.
+        Six joints (its ``fk_jacobian`` gives the Jacobians at :data:`SAMPLES` joint values, drawn with
+        :data:`SEED` within its limits).
 
     Returns
     -------
@@ -88,12 +84,12 @@ def pivot_order(robot, samples=SAMPLES, seed=SEED) -> StaticPivots:
     """
     if robot.n != 6:
         raise ValueError(f"the static LU solves a square 6 x 6 Jacobian; the robot has {robot.n} joints")
-    _, J = robot.fk_jacobian(_samples(robot, samples, seed))
+    _, J = robot.fk_jacobian(_samples(robot, SAMPLES, SEED))
     J = np.array(J, dtype=float)
     typical = np.median(np.abs(J).max(axis=2), axis=0)  # (6,) each row's typical largest entry
     if np.any(typical == 0):
         raise ValueError(f"{getattr(robot, 'name', 'the robot')}: Jacobian rows {np.flatnonzero(typical == 0).tolist()} "
-                         f"are zero at most of {samples} joint samples within its limits: a robot that cannot "
+                         f"are zero at most of {SAMPLES} joint samples within its limits: a robot that cannot "
                          "move its end in every direction has no square inverse")
     weights = 2.0 ** -np.round(np.log2(typical))
     J = J * weights[:, None]
@@ -119,7 +115,7 @@ def pivot_order(robot, samples=SAMPLES, seed=SEED) -> StaticPivots:
     return StaticPivots(tuple(order), tuple(float(w) for w in weights))
 
 
-def lu_solve(A, b, pivots: StaticPivots, threshold=None, singular=None):
+def lu_solve(A, b, pivots: StaticPivots):
     """``(x, ok)``: the solution of ``A x = b`` by elimination in ``pivots.order`` (SX), and 1 where every pivot passed.
 
     Parameters
@@ -129,8 +125,6 @@ def lu_solve(A, b, pivots: StaticPivots, threshold=None, singular=None):
         One right-hand side per column (the identity: the inverse).
     pivots : StaticPivots
         :func:`pivot_order`'s plan: the ``k``-th pivot is ``A[r, c]`` after ``k`` eliminations.
-    threshold, singular : float, optional
-        The checks of the module's notes (default :data:`THRESHOLD`, :data:`SINGULAR`).
 
     Returns
     -------
@@ -139,8 +133,6 @@ def lu_solve(A, b, pivots: StaticPivots, threshold=None, singular=None):
         1 where every pivot passed, else 0 (``x`` is then not to be used; it may hold inf or NaN).
     """
     order, weights = pivots.order, pivots.row_weights
-    threshold = THRESHOLD if threshold is None else threshold
-    singular = SINGULAR if singular is None else singular
     n = A.shape[0]
     if sorted(r for r, _ in order) != list(range(n)) or sorted(c for _, c in order) != list(range(n)) \
             or len(weights) != n:
@@ -154,10 +146,10 @@ def lu_solve(A, b, pivots: StaticPivots, threshold=None, singular=None):
         left = [i for i in range(n) if i not in done]
         if k < n - 1:
             column = ca.mmax(ca.vertcat(*[weights[i] * ca.fabs(M[i][c]) for i in left]))
-            ok = ok * (weights[r] * ca.fabs(pivot) > threshold * column)  # a zero column fails too
+            ok = ok * (weights[r] * ca.fabs(pivot) > THRESHOLD * column)  # a zero column fails too
         else:  # the last is its column's only entry left: checked against its row of A instead
             row = ca.mmax(ca.fabs(ca.vertcat(*[A[r, j] for j in range(n)])))
-            ok = ok * (ca.fabs(pivot) > singular * row)
+            ok = ok * (ca.fabs(pivot) > SINGULAR * row)
         inverse[r] = 1 / pivot
         free = [j for j in range(n) if j not in used and j != c]
         for i in left:

@@ -37,7 +37,8 @@ def times_link(T, ct, st, d, a, alpha):
     ``T``'s last row must be ``(0, 0, 0, 1)`` (a rigid transform). The rotation by θ mixes two of ``T``'s
     columns and the constant part two more and the translation: fewer operations than the 4 x 4 product
     (CasADi leaves out products with an exact 0 or 1; ``cos(π/2)`` is 6.1e-17, kept, as in the numpy
-    engine). The Puma's fk: 427 instructions against 512 (``tests/test_kinematics.py`` counts them).
+    engine). The Puma's fk (``puma560_actual``'s end frame): 313 CasADi instructions against 384 with the
+    4 x 4 product (``tests/test_kinematics.py`` counts them).
     """
     cal, sal = float(np.cos(alpha)), float(np.sin(alpha))
     x, y, z, p = T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3]
